@@ -1,0 +1,609 @@
+"""The time-step loop: velocity Verlet with rotations, contacts, bonds and walls (numba).
+
+One call of ``run_steps`` advances the whole system by ``nsteps`` steps. Inside a step:
+half kick + drift (prange over particles), wall motion, neighbour-list check (rebuild with
+history transfer when any particle moved more than half the skin), pair contacts (prange
+over pairs), bonds (prange over bonds), then a gather over fixed chunks of particles that
+sums pair and bond forces, adds walls, gravity and local damping, and applies the second
+half kick. Work is split into a fixed number of chunks, never by thread, so the result does
+not depend on the thread count: every sum is taken in the same order.
+
+Energy ledger buckets (cumulative, J), see ``ENERGY_NAMES``.
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from model.engine.geometry_kernels import sphere_wall_contacts
+from model.engine.neighbour import build_pairs, build_reverse, transfer_history
+from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
+from model.laws.parallel_bond import bond_stresses, rotate_to_frame, bond_energy
+
+ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
+                "bond_breakage_J", "wall_work_J", "gravity_work_J")
+N_ENERGY = len(ENERGY_NAMES)
+N_CHUNKS = 128
+MAX_WALL_CONTACTS = 4
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_RUNAWAY = 2
+
+
+@njit(cache=True, inline="always")
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True, parallel=True)
+def kick_drift(dt, pos, vel, omega, quat, force, torque, mass, inertia, active):
+    n = pos.shape[0]
+    for i in prange(n):
+        if active[i] == 0:
+            continue
+        im = 0.5 * dt / mass[i]
+        ii = 0.5 * dt / inertia[i]
+        for k in range(3):
+            vel[i, k] += im * force[i, k]
+            omega[i, k] += ii * torque[i, k]
+            pos[i, k] += dt * vel[i, k]
+        wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
+        w = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if w > 0.0:
+            half = 0.5 * w * dt
+            s = math.sin(half) / w
+            a0, a1, a2, a3 = math.cos(half), s * wx, s * wy, s * wz
+            q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+            quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
+            quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2
+            quat[i, 2] = a0 * q2 - a1 * q3 + a2 * q0 + a3 * q1
+            quat[i, 3] = a0 * q3 + a1 * q2 - a2 * q1 + a3 * q0
+
+
+@njit(cache=True)
+def move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega):
+    for w in range(wall_origin.shape[0]):
+        for k in range(3):
+            wall_origin[w, k] += dt * wall_vel[w, k]
+        wx, wy, wz = wall_omega[w, 0], wall_omega[w, 1], wall_omega[w, 2]
+        a = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+        if a == 0.0:
+            continue
+        kx, ky, kz = wx * dt / a, wy * dt / a, wz * dt / a
+        c, s = math.cos(a), math.sin(a)
+        # Rodrigues matrix
+        Q = np.empty((3, 3))
+        Q[0, 0] = c + kx * kx * (1 - c)
+        Q[0, 1] = kx * ky * (1 - c) - kz * s
+        Q[0, 2] = kx * kz * (1 - c) + ky * s
+        Q[1, 0] = ky * kx * (1 - c) + kz * s
+        Q[1, 1] = c + ky * ky * (1 - c)
+        Q[1, 2] = ky * kz * (1 - c) - kx * s
+        Q[2, 0] = kz * kx * (1 - c) - ky * s
+        Q[2, 1] = kz * ky * (1 - c) + kx * s
+        Q[2, 2] = c + kz * kz * (1 - c)
+        Rn = Q @ wall_R[w]
+        # keep it orthonormal (Gram-Schmidt on the columns)
+        for col in range(3):
+            for prev in range(col):
+                d = Rn[0, col] * Rn[0, prev] + Rn[1, col] * Rn[1, prev] + Rn[2, col] * Rn[2, prev]
+                for k in range(3):
+                    Rn[k, col] -= d * Rn[k, prev]
+            l = math.sqrt(Rn[0, col] ** 2 + Rn[1, col] ** 2 + Rn[2, col] ** 2)
+            for k in range(3):
+                Rn[k, col] /= l
+        wall_R[w] = Rn
+
+
+@njit(cache=True, parallel=True)
+def max_displacement_sq(pos, x_ref, active):
+    n = pos.shape[0]
+    out = np.zeros(N_CHUNKS)
+    for c in prange(N_CHUNKS):
+        a = c * n // N_CHUNKS
+        b = (c + 1) * n // N_CHUNKS
+        m = 0.0
+        for i in range(a, b):
+            if active[i] == 0:
+                continue
+            d = ((pos[i, 0] - x_ref[i, 0]) ** 2 + (pos[i, 1] - x_ref[i, 1]) ** 2
+                 + (pos[i, 2] - x_ref[i, 2]) ** 2)
+            if d > m:
+                m = d
+        out[c] = m
+    return out.max()
+
+
+@njit(cache=True, parallel=True)
+def pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
+                pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
+                Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track):
+    npair = pair_i.shape[0]
+    for p in prange(npair):
+        i = pair_i[p]
+        j = pair_j[p]
+        dx = pos[i, 0] - pos[j, 0]
+        dy = pos[i, 1] - pos[j, 1]
+        dz = pos[i, 2] - pos[j, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        ri = radius[i]
+        rj = radius[j]
+        rs = ri + rj
+        if active[j] == 0 or active[i] == 0 or d2 >= rs * rs or d2 == 0.0:
+            for k in range(3):
+                pf[p, k] = 0.0
+                pti[p, k] = 0.0
+                ptj[p, k] = 0.0
+                pair_hist[p, k] = 0.0
+                pe[p, k] = 0.0
+            continue
+        d = math.sqrt(d2)
+        nx, ny, nz = dx / d, dy / d, dz / d
+        delta = rs - d
+        li = ri - 0.5 * delta
+        lj = rj - 0.5 * delta
+        # lever arms: contact point minus centres
+        cix, ciy, ciz = -nx * li, -ny * li, -nz * li
+        cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
+        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
+        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], cjx, cjy, cjz)
+        vx = vel[i, 0] + a1 - vel[j, 0] - b1
+        vy = vel[i, 1] + a2 - vel[j, 1] - b2
+        vz = vel[i, 2] + a3 - vel[j, 2] - b3
+        mi = mat[i]
+        mj = mat[j]
+        Rstar = ri * rj / rs
+        mstar = mass[i] * mass[j] / (mass[i] + mass[j])
+        fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
+            delta, nx, ny, nz, vx, vy, vz, pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
+            Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt)
+        pair_hist[p, 0] = hx
+        pair_hist[p, 1] = hy
+        pair_hist[p, 2] = hz
+        pf[p, 0] = fn * nx + ftx
+        pf[p, 1] = fn * ny + fty
+        pf[p, 2] = fn * nz + ftz
+        t1, t2, t3 = _cross(cix, ciy, ciz, ftx, fty, ftz)
+        s1, s2, s3 = _cross(cjx, cjy, cjz, -ftx, -fty, -ftz)
+        wx = omega[i, 0] - omega[j, 0]
+        wy = omega[i, 1] - omega[j, 1]
+        wz = omega[i, 2] - omega[j, 2]
+        wmag = math.sqrt(wx * wx + wy * wy + wz * wz)
+        cap = wmag / (dt * (1.0 / inertia[i] + ri / (rj * inertia[j]))) if dt > 0.0 else 1e300
+        rx, ry, rz = rolling_torque(fn, mur_t[mi, mj], ri, wx, wy, wz, cap)
+        sj = rj / ri
+        pti[p, 0] = t1 + rx
+        pti[p, 1] = t2 + ry
+        pti[p, 2] = t3 + rz
+        ptj[p, 0] = s1 - sj * rx
+        ptj[p, 1] = s2 - sj * ry
+        ptj[p, 2] = s3 - sj * rz
+        if track:
+            e_r = -(rx * omega[i, 0] + ry * omega[i, 1] + rz * omega[i, 2]
+                    - sj * (rx * omega[j, 0] + ry * omega[j, 1] + rz * omega[j, 2])) * dt
+            pe[p, 0] = e_d
+            pe[p, 1] = e_f
+            pe[p, 2] = e_r
+
+
+@njit(cache=True, parallel=True)
+def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
+                bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
+                bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
+                bond_break_time, bond_break_mode, bf, bti, btj, be):
+    nb = bond_i.shape[0]
+    for b in prange(nb):
+        be[b] = 0.0
+        if bond_intact[b] == 0:
+            for k in range(3):
+                bf[b, k] = 0.0
+                bti[b, k] = 0.0
+                btj[b, k] = 0.0
+            continue
+        i = bond_i[b]
+        j = bond_j[b]
+        dx = pos[i, 0] - pos[j, 0]
+        dy = pos[i, 1] - pos[j, 1]
+        dz = pos[i, 2] - pos[j, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        nx, ny, nz = dx / d, dy / d, dz / d
+        gap = d - radius[i] - radius[j]
+        li = radius[i] + 0.5 * gap
+        lj = radius[j] + 0.5 * gap
+        cix, ciy, ciz = -nx * li, -ny * li, -nz * li
+        cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
+        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
+        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], cjx, cjy, cjz)
+        vx = vel[i, 0] + a1 - vel[j, 0] - b1
+        vy = vel[i, 1] + a2 - vel[j, 1] - b2
+        vz = vel[i, 2] + a3 - vel[j, 2] - b3
+        vn = vx * nx + vy * ny + vz * nz
+        tvx, tvy, tvz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+        wx = omega[i, 0] - omega[j, 0]
+        wy = omega[i, 1] - omega[j, 1]
+        wz = omega[i, 2] - omega[j, 2]
+        wn = wx * nx + wy * ny + wz * nz
+        bwx, bwy, bwz = wx - wn * nx, wy - wn * ny, wz - wn * nz
+        spin = 0.5 * ((omega[i, 0] + omega[j, 0]) * nx + (omega[i, 1] + omega[j, 1]) * ny
+                      + (omega[i, 2] + omega[j, 2]) * nz) * dt
+        ox, oy, oz = bond_nrm[b, 0], bond_nrm[b, 1], bond_nrm[b, 2]
+        fsx, fsy, fsz = rotate_to_frame(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
+                                        ox, oy, oz, nx, ny, nz, spin)
+        mbx, mby, mbz = rotate_to_frame(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
+                                        ox, oy, oz, nx, ny, nz, spin)
+        rb = bond_rb[b]
+        area = math.pi * rb * rb
+        polar = 0.5 * math.pi * rb ** 4
+        inertia_b = 0.5 * polar
+        kn = bond_kn[b]
+        ks = bond_ks[b]
+        fn = bond_fn[b] - kn * area * vn * dt
+        fsx -= ks * area * tvx * dt
+        fsy -= ks * area * tvy * dt
+        fsz -= ks * area * tvz * dt
+        mn = bond_mn[b] - ks * polar * wn * dt
+        mbx -= kn * inertia_b * bwx * dt
+        mby -= kn * inertia_b * bwy * dt
+        mbz -= kn * inertia_b * bwz * dt
+        sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
+        bond_sigma[b] = sigma
+        bond_tau[b] = tau
+        if sigma > bond_sc[b] or tau > bond_tc[b]:
+            be[b] = bond_energy(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb, kn, ks)
+            bond_intact[b] = 0
+            bond_break_time[b] = time
+            # 1 tensile, 2 shear (the larger ratio to its limit)
+            bond_break_mode[b] = 1 if sigma / bond_sc[b] >= tau / bond_tc[b] else 2
+            bond_fn[b] = 0.0
+            bond_mn[b] = 0.0
+            for k in range(3):
+                bond_fs[b, k] = 0.0
+                bond_mb[b, k] = 0.0
+                bf[b, k] = 0.0
+                bti[b, k] = 0.0
+                btj[b, k] = 0.0
+            continue
+        bond_fn[b] = fn
+        bond_mn[b] = mn
+        bond_fs[b, 0] = fsx
+        bond_fs[b, 1] = fsy
+        bond_fs[b, 2] = fsz
+        bond_mb[b, 0] = mbx
+        bond_mb[b, 1] = mby
+        bond_mb[b, 2] = mbz
+        bond_nrm[b, 0] = nx
+        bond_nrm[b, 1] = ny
+        bond_nrm[b, 2] = nz
+        bf[b, 0] = fn * nx + fsx
+        bf[b, 1] = fn * ny + fsy
+        bf[b, 2] = fn * nz + fsz
+        t1, t2, t3 = _cross(cix, ciy, ciz, fsx, fsy, fsz)
+        s1, s2, s3 = _cross(cjx, cjy, cjz, -fsx, -fsy, -fsz)
+        bti[b, 0] = t1 + mn * nx + mbx
+        bti[b, 1] = t2 + mn * ny + mby
+        bti[b, 2] = t3 + mn * nz + mbz
+        btj[b, 0] = s1 - mn * nx - mbx
+        btj[b, 1] = s2 - mn * ny - mby
+        btj[b, 2] = s3 - mn * nz - mbz
+
+
+@njit(cache=True, parallel=True)
+def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, torque,
+                pair_start, rev_start, rev_pair, pf, pti, ptj, pe,
+                bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,
+                wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
+                tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
+                Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping, track,
+                wall_f_ch, wall_t_ch, energy_ch, kick):
+    n = pos.shape[0]
+    nw = wall_type.shape[0]
+    for c in prange(N_CHUNKS):
+        a = c * n // N_CHUNKS
+        b = (c + 1) * n // N_CHUNKS
+        buf = np.empty((MAX_WALL_CONTACTS, 7))
+        for w in range(nw):
+            for k in range(3):
+                wall_f_ch[c, w, k] = 0.0
+                wall_t_ch[c, w, k] = 0.0
+        for k in range(N_ENERGY):
+            energy_ch[c, k] = 0.0
+        for i in range(a, b):
+            if active[i] == 0:
+                continue
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+            for p in range(pair_start[i], pair_start[i + 1]):
+                fx += pf[p, 0]
+                fy += pf[p, 1]
+                fz += pf[p, 2]
+                tx += pti[p, 0]
+                ty += pti[p, 1]
+                tz += pti[p, 2]
+                if track:
+                    energy_ch[c, 0] += pe[p, 0]
+                    energy_ch[c, 1] += pe[p, 1]
+                    energy_ch[c, 2] += pe[p, 2]
+            for q in range(rev_start[i], rev_start[i + 1]):
+                p = rev_pair[q]
+                fx -= pf[p, 0]
+                fy -= pf[p, 1]
+                fz -= pf[p, 2]
+                tx += ptj[p, 0]
+                ty += ptj[p, 1]
+                tz += ptj[p, 2]
+            for q in range(bond_start[i], bond_start[i + 1]):
+                fx += bf[q, 0]
+                fy += bf[q, 1]
+                fz += bf[q, 2]
+                tx += bti[q, 0]
+                ty += bti[q, 1]
+                tz += bti[q, 2]
+                if track:
+                    energy_ch[c, 4] += be[q]
+            for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
+                p = bond_rev[q]
+                fx -= bf[p, 0]
+                fy -= bf[p, 1]
+                fz -= bf[p, 2]
+                tx += btj[p, 0]
+                ty += btj[p, 1]
+                tz += btj[p, 2]
+            ri = radius[i]
+            for w in range(nw):
+                if wall_type[w] < 0:
+                    continue
+                m = sphere_wall_contacts(w, pos[i, 0], pos[i, 1], pos[i, 2], ri, wall_type,
+                                         wall_origin, wall_R, wall_param, tri, grid_lo,
+                                         grid_cell, grid_dims, grid_off, cell_start,
+                                         cell_tris, buf)
+                if m == 0:
+                    wall_hist[i, w, 0] = 0.0
+                    wall_hist[i, w, 1] = 0.0
+                    wall_hist[i, w, 2] = 0.0
+                    continue
+                mw = wall_mat[w]
+                mi = mat[i]
+                ox, oy, oz = wall_origin[w, 0], wall_origin[w, 1], wall_origin[w, 2]
+                for s in range(m):
+                    delta = buf[s, 0]
+                    nx, ny, nz = buf[s, 1], buf[s, 2], buf[s, 3]
+                    cx, cy, cz = buf[s, 4], buf[s, 5], buf[s, 6]
+                    cix, ciy, ciz = cx - pos[i, 0], cy - pos[i, 1], cz - pos[i, 2]
+                    a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
+                    g1, g2, g3 = _cross(wall_omega[w, 0], wall_omega[w, 1], wall_omega[w, 2],
+                                        cx - ox, cy - oy, cz - oz)
+                    uwx = wall_vel[w, 0] + g1
+                    uwy = wall_vel[w, 1] + g2
+                    uwz = wall_vel[w, 2] + g3
+                    vx = vel[i, 0] + a1 - uwx
+                    vy = vel[i, 1] + a2 - uwy
+                    vz = vel[i, 2] + a3 - uwz
+                    if s == 0:
+                        h0, h1, h2 = wall_hist[i, w, 0], wall_hist[i, w, 1], wall_hist[i, w, 2]
+                    else:
+                        h0, h1, h2 = 0.0, 0.0, 0.0
+                    fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
+                        delta, nx, ny, nz, vx, vy, vz, h0, h1, h2, Estar_t[mi, mw],
+                        Gstar_t[mi, mw], ri, mass[i], cdamp_t[mi, mw], mu_t[mi, mw], dt)
+                    if s == 0:
+                        wall_hist[i, w, 0] = hx
+                        wall_hist[i, w, 1] = hy
+                        wall_hist[i, w, 2] = hz
+                    Fx = fn * nx + ftx
+                    Fy = fn * ny + fty
+                    Fz = fn * nz + ftz
+                    t1, t2, t3 = _cross(cix, ciy, ciz, ftx, fty, ftz)
+                    rwx = omega[i, 0] - wall_omega[w, 0]
+                    rwy = omega[i, 1] - wall_omega[w, 1]
+                    rwz = omega[i, 2] - wall_omega[w, 2]
+                    cap = math.sqrt(rwx * rwx + rwy * rwy + rwz * rwz) * inertia[i] / dt if dt > 0.0 else 1e300
+                    rx, ry, rz = rolling_torque(fn, mur_t[mi, mw], ri, rwx, rwy, rwz, cap)
+                    fx += Fx
+                    fy += Fy
+                    fz += Fz
+                    tx += t1 + rx
+                    ty += t2 + ry
+                    tz += t3 + rz
+                    q1, q2, q3 = _cross(cx - ox, cy - oy, cz - oz, -Fx, -Fy, -Fz)
+                    wall_f_ch[c, w, 0] -= Fx
+                    wall_f_ch[c, w, 1] -= Fy
+                    wall_f_ch[c, w, 2] -= Fz
+                    wall_t_ch[c, w, 0] += q1 - rx
+                    wall_t_ch[c, w, 1] += q2 - ry
+                    wall_t_ch[c, w, 2] += q3 - rz
+                    if track:
+                        energy_ch[c, 0] += e_d
+                        energy_ch[c, 1] += e_f
+                        energy_ch[c, 2] += -(rx * rwx + ry * rwy + rz * rwz) * dt
+                        energy_ch[c, 5] += ((Fx * uwx + Fy * uwy + Fz * uwz)
+                                            + rx * wall_omega[w, 0] + ry * wall_omega[w, 1]
+                                            + rz * wall_omega[w, 2]) * dt
+            mg = mass[i]
+            fx += mg * gravity[0]
+            fy += mg * gravity[1]
+            fz += mg * gravity[2]
+            if track:
+                energy_ch[c, 6] += mg * (gravity[0] * vel[i, 0] + gravity[1] * vel[i, 1]
+                                         + gravity[2] * vel[i, 2]) * dt
+            if local_damping > 0.0:
+                al = local_damping
+                dfx = -al * abs(fx) * np.sign(vel[i, 0])
+                dfy = -al * abs(fy) * np.sign(vel[i, 1])
+                dfz = -al * abs(fz) * np.sign(vel[i, 2])
+                dtx = -al * abs(tx) * np.sign(omega[i, 0])
+                dty = -al * abs(ty) * np.sign(omega[i, 1])
+                dtz = -al * abs(tz) * np.sign(omega[i, 2])
+                if track:
+                    energy_ch[c, 3] -= (dfx * vel[i, 0] + dfy * vel[i, 1] + dfz * vel[i, 2]
+                                        + dtx * omega[i, 0] + dty * omega[i, 1]
+                                        + dtz * omega[i, 2]) * dt
+                fx += dfx
+                fy += dfy
+                fz += dfz
+                tx += dtx
+                ty += dty
+                tz += dtz
+            force[i, 0] = fx
+            force[i, 1] = fy
+            force[i, 2] = fz
+            torque[i, 0] = tx
+            torque[i, 1] = ty
+            torque[i, 2] = tz
+            if kick:
+                im = 0.5 * dt / mg
+                ii = 0.5 * dt / inertia[i]
+                vel[i, 0] += im * fx
+                vel[i, 1] += im * fy
+                vel[i, 2] += im * fz
+                omega[i, 0] += ii * tx
+                omega[i, 1] += ii * ty
+                omega[i, 2] += ii * tz
+
+
+@njit(cache=True, parallel=True)
+def kinetic_check(vel, omega, mass, inertia, active, pos):
+    """(kinetic energy J, all finite?) over active particles, in fixed chunks."""
+    n = vel.shape[0]
+    ke = np.zeros(N_CHUNKS)
+    bad = np.zeros(N_CHUNKS)
+    for c in prange(N_CHUNKS):
+        a = c * n // N_CHUNKS
+        b = (c + 1) * n // N_CHUNKS
+        s = 0.0
+        for i in range(a, b):
+            if active[i] == 0:
+                continue
+            e = 0.5 * mass[i] * (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) \
+                + 0.5 * inertia[i] * (omega[i, 0] ** 2 + omega[i, 1] ** 2 + omega[i, 2] ** 2)
+            if not (math.isfinite(e) and math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                    and math.isfinite(pos[i, 2])):
+                bad[c] = 1.0
+            s += e
+        ke[c] = s
+    return ke.sum(), bad.sum() == 0.0
+
+
+@njit(cache=True)
+def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
+              pos, vel, omega, quat, force, torque, radius, mass, inertia, mat, active, x_ref,
+              pair_start, pair_j, pair_i, pair_hist, rev_start, rev_pair,
+              bond_i, bond_j, bond_intact, bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
+              bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
+              bond_break_time, bond_break_mode, bond_start, bond_rev_start, bond_rev,
+              wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
+              tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
+              wall_force, wall_torque, wall_impulse, wall_angular_impulse,
+              Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping, track, energy):
+    """Advance nsteps. Returns (status, steps_done, rebuilds, pair arrays...)."""
+    n = pos.shape[0]
+    nw = wall_type.shape[0]
+    nb = bond_i.shape[0]
+    npair = pair_j.shape[0]
+    pf = np.zeros((npair, 3))
+    pti = np.zeros((npair, 3))
+    ptj = np.zeros((npair, 3))
+    pe = np.zeros((npair, 3))
+    bf = np.zeros((nb, 3))
+    bti = np.zeros((nb, 3))
+    btj = np.zeros((nb, 3))
+    be = np.zeros(nb)
+    wall_f_ch = np.zeros((N_CHUNKS, nw, 3))
+    wall_t_ch = np.zeros((N_CHUNKS, nw, 3))
+    energy_ch = np.zeros((N_CHUNKS, N_ENERGY))
+    rebuilds = 0
+    status = STATUS_OK
+    done = 0
+    half_skin_sq = (0.5 * skin) ** 2
+    for step in range(nsteps):
+        kick_drift(dt, pos, vel, omega, quat, force, torque, mass, inertia, active)
+        move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega)
+        time += dt
+        if max_displacement_sq(pos, x_ref, active) > half_skin_sq:
+            new_start, new_j, new_i = build_pairs(pos, radius, active, skin)
+            pair_hist = transfer_history(pair_start, pair_j, pair_hist, new_start, new_j, new_i)
+            pair_start, pair_j, pair_i = new_start, new_j, new_i
+            rev_start, rev_pair = build_reverse(n, pair_j)
+            npair = pair_j.shape[0]
+            pf = np.zeros((npair, 3))
+            pti = np.zeros((npair, 3))
+            ptj = np.zeros((npair, 3))
+            pe = np.zeros((npair, 3))
+            x_ref[:, :] = pos
+            rebuilds += 1
+        pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
+                    pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
+                    Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track)
+        bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
+                    bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
+                    bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
+                    bond_break_time, bond_break_mode, bf, bti, btj, be)
+        gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, torque,
+                    pair_start, rev_start, rev_pair, pf, pti, ptj, pe,
+                    bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,
+                    wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
+                    tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
+                    wall_hist, Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping,
+                    track, wall_f_ch, wall_t_ch, energy_ch, True)
+        for w in range(nw):
+            for k in range(3):
+                sf = 0.0
+                st = 0.0
+                for c in range(N_CHUNKS):
+                    sf += wall_f_ch[c, w, k]
+                    st += wall_t_ch[c, w, k]
+                wall_force[w, k] = sf
+                wall_torque[w, k] = st
+                wall_impulse[w, k] += sf * dt
+                wall_angular_impulse[w, k] += st * dt
+        if track:
+            for k in range(N_ENERGY):
+                s = 0.0
+                for c in range(N_CHUNKS):
+                    s += energy_ch[c, k]
+                energy[k] += s
+        done += 1
+        if check_every > 0 and (step + 1) % check_every == 0:
+            ke, finite = kinetic_check(vel, omega, mass, inertia, active, pos)
+            if not finite:
+                status = STATUS_NONFINITE
+                break
+            if ke > ke_limit:
+                status = STATUS_RUNAWAY
+                break
+    return status, done, rebuilds, time, pair_start, pair_j, pair_i, pair_hist, rev_start, rev_pair
+
+
+@njit(cache=True)
+def stored_energy(pos, radius, mass, active, pair_i, pair_j, pair_hist, mat, Estar_t, Gstar_t,
+                  bond_intact, bond_rb, bond_kn, bond_ks, bond_fn, bond_fs, bond_mn, bond_mb):
+    """(contact normal + tangential elastic energy, bond elastic energy) in J."""
+    ec = 0.0
+    for p in range(pair_i.shape[0]):
+        i = pair_i[p]
+        j = pair_j[p]
+        if active[i] == 0 or active[j] == 0:
+            continue
+        d = math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2
+                      + (pos[i, 2] - pos[j, 2]) ** 2)
+        delta = radius[i] + radius[j] - d
+        if delta <= 0.0:
+            continue
+        Rs = radius[i] * radius[j] / (radius[i] + radius[j])
+        E = Estar_t[mat[i], mat[j]]
+        G = Gstar_t[mat[i], mat[j]]
+        ec += 8.0 / 15.0 * E * math.sqrt(Rs) * delta ** 2.5
+        St = 8.0 * G * math.sqrt(Rs * delta)
+        ec += 0.5 * St * (pair_hist[p, 0] ** 2 + pair_hist[p, 1] ** 2 + pair_hist[p, 2] ** 2)
+    eb = 0.0
+    for b in range(bond_intact.shape[0]):
+        if bond_intact[b] == 0:
+            continue
+        eb += bond_energy(bond_fn[b], bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2], bond_mn[b],
+                          bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2], bond_rb[b],
+                          bond_kn[b], bond_ks[b])
+    return ec, eb

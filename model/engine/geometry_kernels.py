@@ -1,0 +1,180 @@
+"""Contact geometry of a sphere against the analytic and meshed walls (numba)."""
+import math
+
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w)
+
+
+@njit(cache=True, inline="always")
+def to_body(R, o, x, y, z):
+    """World point -> wall body frame (R maps body to world)."""
+    dx, dy, dz = x - o[0], y - o[1], z - o[2]
+    return (R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz,
+            R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz,
+            R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz)
+
+
+@njit(cache=True, inline="always")
+def to_world_vec(R, x, y, z):
+    return (R[0, 0] * x + R[0, 1] * y + R[0, 2] * z,
+            R[1, 0] * x + R[1, 1] * y + R[1, 2] * z,
+            R[2, 0] * x + R[2, 1] * y + R[2, 2] * z)
+
+
+@njit(cache=True)
+def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_param,
+                         tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
+                         buf):
+    """Contacts of a sphere with wall w, written into buf[k] = (delta, nx, ny, nz, cx, cy, cz).
+
+    n points from the wall to the sphere centre, c is the contact point on the wall (world).
+    Returns the number of contacts (meshes: contacts whose normals differ, the deepest of
+    each family of near-parallel normals, so a sphere on a triangle edge counts once).
+    """
+    t = wall_type[w]
+    R = wall_R[w]
+    o = wall_origin[w]
+    if t == 0:  # plane through the origin with body normal param[0:3]
+        nx, ny, nz = to_world_vec(R, wall_param[w, 0], wall_param[w, 1], wall_param[w, 2])
+        dist = (px - o[0]) * nx + (py - o[1]) * ny + (pz - o[2]) * nz
+        if dist < r and dist > -r:
+            buf[0, 0] = r - dist
+            buf[0, 1] = nx
+            buf[0, 2] = ny
+            buf[0, 3] = nz
+            buf[0, 4] = px - dist * nx
+            buf[0, 5] = py - dist * ny
+            buf[0, 6] = pz - dist * nz
+            return 1
+        return 0
+    if t == 1:  # cylinder about body z: param = (radius, half_length, inside)
+        bx, by, bz = to_body(R, o, px, py, pz)
+        rc = wall_param[w, 0]
+        if abs(bz) > wall_param[w, 1]:
+            return 0
+        rho = math.sqrt(bx * bx + by * by)
+        if rho == 0.0:
+            return 0
+        if wall_param[w, 2] > 0.5:
+            delta = r - (rc - rho)
+            sgn = -1.0
+        else:
+            delta = r - (rho - rc)
+            sgn = 1.0
+        if delta <= 0.0 or delta >= 2.0 * r:
+            return 0
+        ux, uy = bx / rho, by / rho
+        nx, ny, nz = to_world_vec(R, sgn * ux, sgn * uy, 0.0)
+        qx, qy, qz = to_world_vec(R, rc * ux, rc * uy, bz)
+        buf[0, 0] = delta
+        buf[0, 1] = nx
+        buf[0, 2] = ny
+        buf[0, 3] = nz
+        buf[0, 4] = o[0] + qx
+        buf[0, 5] = o[1] + qy
+        buf[0, 6] = o[2] + qz
+        return 1
+    if t == 2:  # triangle mesh with a static cell grid in the body frame
+        bx, by, bz = to_body(R, o, px, py, pz)
+        h = grid_cell[w]
+        ix = int(math.floor((bx - grid_lo[w, 0]) / h))
+        iy = int(math.floor((by - grid_lo[w, 1]) / h))
+        iz = int(math.floor((bz - grid_lo[w, 2]) / h))
+        if ix < 0 or iy < 0 or iz < 0:
+            return 0
+        if ix >= grid_dims[w, 0] or iy >= grid_dims[w, 1] or iz >= grid_dims[w, 2]:
+            return 0
+        c = grid_off[w] + (iz * grid_dims[w, 1] + iy) * grid_dims[w, 0] + ix
+        m = 0
+        maxc = buf.shape[0]
+        for s in range(cell_start[c], cell_start[c + 1]):
+            k = cell_tris[s]
+            qx, qy, qz = closest_point_triangle(
+                bx, by, bz, tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2],
+                tri[k, 1, 0], tri[k, 1, 1], tri[k, 1, 2], tri[k, 2, 0], tri[k, 2, 1], tri[k, 2, 2])
+            dx, dy, dz = bx - qx, by - qy, bz - qz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= r * r:
+                continue
+            d = math.sqrt(d2)
+            if d > 1e-12 * r:
+                ux, uy, uz = dx / d, dy / d, dz / d
+            else:  # centre on the triangle: use the face normal
+                e1x, e1y, e1z = tri[k, 1, 0] - tri[k, 0, 0], tri[k, 1, 1] - tri[k, 0, 1], tri[k, 1, 2] - tri[k, 0, 2]
+                e2x, e2y, e2z = tri[k, 2, 0] - tri[k, 0, 0], tri[k, 2, 1] - tri[k, 0, 1], tri[k, 2, 2] - tri[k, 0, 2]
+                ux, uy, uz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+                l = math.sqrt(ux * ux + uy * uy + uz * uz)
+                ux, uy, uz = ux / l, uy / l, uz / l
+            delta = r - d
+            nx, ny, nz = to_world_vec(R, ux, uy, uz)
+            merged = False
+            for a in range(m):
+                if buf[a, 1] * nx + buf[a, 2] * ny + buf[a, 3] * nz > 0.999:
+                    merged = True
+                    if delta > buf[a, 0]:
+                        m_idx = a
+                        wx, wy, wz = to_world_vec(R, qx, qy, qz)
+                        buf[m_idx, 0] = delta
+                        buf[m_idx, 1] = nx
+                        buf[m_idx, 2] = ny
+                        buf[m_idx, 3] = nz
+                        buf[m_idx, 4] = o[0] + wx
+                        buf[m_idx, 5] = o[1] + wy
+                        buf[m_idx, 6] = o[2] + wz
+                    break
+            if not merged and m < maxc:
+                wx, wy, wz = to_world_vec(R, qx, qy, qz)
+                buf[m, 0] = delta
+                buf[m, 1] = nx
+                buf[m, 2] = ny
+                buf[m, 3] = nz
+                buf[m, 4] = o[0] + wx
+                buf[m, 5] = o[1] + wy
+                buf[m, 6] = o[2] + wz
+                m += 1
+        # deepest contact first: it owns the tangential history slot
+        for a in range(1, m):
+            if buf[a, 0] > buf[0, 0]:
+                for q in range(7):
+                    tmp = buf[0, q]
+                    buf[0, q] = buf[a, q]
+                    buf[a, q] = tmp
+        return m
+    return 0

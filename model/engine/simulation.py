@@ -1,0 +1,703 @@
+"""The Python face of the engine: build a system, step it, read observables, checkpoint.
+
+    sim = Simulation(materials, gravity=(0, 0, -9.81))
+    sim.add_particles(xyz, radius, "astragalus")
+    sim.bond_touching(gap_ratio=1.05, bond=BondParameters(...))
+    sim.add_plane("floor", point=(0, 0, 0), normal=(0, 0, 1), material="steel")
+    sim.run(10_000)
+
+All units SI. State lives in numpy arrays on the object (jax-md style records, but mutable
+so the numba kernels write in place); the kernels are in ``model.engine.core``.
+"""
+import json
+import math
+import time as _time
+from dataclasses import dataclass, asdict
+
+import numpy as np
+
+from model.engine import core
+from model.engine.neighbour import build_pairs, build_reverse
+from model.engine.timestep import stable_time_step
+from model.validation import ParameterError, check_range, positive, non_negative
+
+CHECKPOINT_VERSION = 1
+
+
+class SimulationUnstable(RuntimeError):
+    """The run produced NaN or runaway kinetic energy; the last good state was restored."""
+
+
+@dataclass(frozen=True)
+class BondParameters:
+    """Parallel-bond parameters (the paper's A-E)."""
+    normal_stiffness_per_area_N_m3: float
+    shear_stiffness_per_area_N_m3: float
+    critical_normal_stress_Pa: float
+    critical_shear_stress_Pa: float
+    bond_radius_m: float
+
+    def check(self, particle_radius_m=None):
+        positive("normal_stiffness_per_area_N_m3", self.normal_stiffness_per_area_N_m3, "N/m^3")
+        positive("shear_stiffness_per_area_N_m3", self.shear_stiffness_per_area_N_m3, "N/m^3")
+        positive("critical_normal_stress_Pa", self.critical_normal_stress_Pa, "Pa")
+        positive("critical_shear_stress_Pa", self.critical_shear_stress_Pa, "Pa")
+        hi = math.inf if particle_radius_m is None else 2.0 * particle_radius_m
+        check_range("bond_radius_m", self.bond_radius_m, 0.0, hi, lo_open=True, unit="m")
+        return self
+
+
+@dataclass
+class Wall:
+    name: str
+    kind: str  # plane | cylinder | mesh
+    material: str
+    index: int
+    mesh: object = None
+
+
+def _rotation_to(axis):
+    """A rotation matrix whose third column is the unit vector ``axis``."""
+    z = np.asarray(axis, float)
+    z = z / np.linalg.norm(z)
+    a = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+class Simulation:
+    def __init__(self, materials, gravity=(0.0, 0.0, 0.0), skin_ratio=0.2, local_damping=0.0,
+                 track_energy=False, ke_limit_J=None, check_every=100):
+        self.materials = materials
+        self.gravity = np.asarray(gravity, float)
+        if self.gravity.shape != (3,):
+            raise ParameterError("gravity must be a 3-vector in m/s^2")
+        self.skin_ratio = check_range("skin_ratio", skin_ratio, 0.0, 2.0, lo_open=True)
+        self.local_damping = check_range("local_damping", local_damping, 0.0, 1.0, hi_open=True)
+        self.track_energy = bool(track_energy)
+        self.ke_limit_J = ke_limit_J
+        self.check_every = int(check_every)
+        self.time_s = 0.0
+        self.step = 0
+        self.dt = None
+        self.rebuilds = 0
+        self.energy = np.zeros(core.N_ENERGY)
+        z3 = np.zeros((0, 3))
+        self.pos, self.vel, self.omega = z3.copy(), z3.copy(), z3.copy()
+        self.quat = np.zeros((0, 4))
+        self.force, self.torque = z3.copy(), z3.copy()
+        self.radius = np.zeros(0)
+        self.mass = np.zeros(0)
+        self.inertia = np.zeros(0)
+        self.mat = np.zeros(0, np.int32)
+        self.active = np.zeros(0, np.uint8)
+        self.cluster = np.zeros(0, np.int32)
+        self._init_bonds()
+        self.walls = []
+        self.wall_type = np.zeros(0, np.int32)
+        self.wall_mat = np.zeros(0, np.int32)
+        self.wall_origin = np.zeros((0, 3))
+        self.wall_R = np.zeros((0, 3, 3))
+        self.wall_vel = np.zeros((0, 3))
+        self.wall_omega = np.zeros((0, 3))
+        self.wall_param = np.zeros((0, 4))
+        self._prepared = False
+        self._stable = None
+
+    # ------------------------------------------------------------------ particles
+    def add_particles(self, positions, radii, material, density_kg_m3=None, velocities=None,
+                      cluster=0):
+        """Add spheres; returns their indices. Density defaults to the material's."""
+        pos = np.atleast_2d(np.asarray(positions, float))
+        n = pos.shape[0]
+        if pos.shape[1] != 3:
+            raise ParameterError("positions must be an (n, 3) array in m")
+        r = np.broadcast_to(np.asarray(radii, float), (n,)).copy()
+        if n and (not np.all(np.isfinite(pos))):
+            raise ParameterError("positions contain NaN or inf")
+        if n and r.min() <= 0:
+            raise ParameterError(f"particle radius = {r.min()} m is outside the allowed range (0, inf) m")
+        k = self.materials.index(material)
+        rho = self.materials.materials[k].density_kg_m3 if density_kg_m3 is None else \
+            positive("density_kg_m3", density_kg_m3, "kg/m^3")
+        m = rho * 4.0 / 3.0 * np.pi * r ** 3
+        v = np.zeros((n, 3)) if velocities is None else np.broadcast_to(
+            np.asarray(velocities, float), (n, 3)).copy()
+        start = self.pos.shape[0]
+        self.pos = np.vstack([self.pos, pos])
+        self.vel = np.vstack([self.vel, v])
+        self.omega = np.vstack([self.omega, np.zeros((n, 3))])
+        q = np.zeros((n, 4))
+        q[:, 0] = 1.0
+        self.quat = np.vstack([self.quat, q])
+        self.force = np.vstack([self.force, np.zeros((n, 3))])
+        self.torque = np.vstack([self.torque, np.zeros((n, 3))])
+        self.radius = np.concatenate([self.radius, r])
+        self.mass = np.concatenate([self.mass, m])
+        self.inertia = np.concatenate([self.inertia, 0.4 * m * r ** 2])
+        self.mat = np.concatenate([self.mat, np.full(n, k, np.int32)])
+        self.active = np.concatenate([self.active, np.ones(n, np.uint8)])
+        self.cluster = np.concatenate([self.cluster, np.broadcast_to(
+            np.asarray(cluster, np.int32), (n,))]).astype(np.int32)
+        self._prepared = False
+        self._stable = None
+        return np.arange(start, start + n)
+
+    @property
+    def n_particles(self):
+        return self.pos.shape[0]
+
+    def deactivate(self, indices):
+        """Remove particles from the simulation (they keep their last state, frozen)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        self.active[idx] = 0
+        self.vel[idx] = 0.0
+        self.omega[idx] = 0.0
+        self.force[idx] = 0.0
+        self.torque[idx] = 0.0
+        if self.bond_i.size:
+            gone = (self.active[self.bond_i] == 0) | (self.active[self.bond_j] == 0)
+            self.bond_intact[gone] = 0
+
+    # ------------------------------------------------------------------ bonds
+    def _init_bonds(self):
+        self.bond_i = np.zeros(0, np.int32)
+        self.bond_j = np.zeros(0, np.int32)
+        self.bond_intact = np.zeros(0, np.uint8)
+        for name in ("rb", "kn", "ks", "sc", "tc", "fn", "mn", "sigma", "tau"):
+            setattr(self, f"bond_{name}", np.zeros(0))
+        self.bond_fs = np.zeros((0, 3))
+        self.bond_mb = np.zeros((0, 3))
+        self.bond_nrm = np.zeros((0, 3))
+        self.bond_break_time = np.zeros(0)
+        self.bond_break_mode = np.zeros(0, np.int8)
+
+    def add_bonds(self, pairs, bond: BondParameters, strength_factors=None):
+        """Bond the given (i, j) pairs. Forces start at zero: the creation length is the
+        stress-free length. ``strength_factors`` (per bond) scale both critical stresses."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if pairs.size and (pairs.min() < 0 or pairs.max() >= self.n_particles):
+            raise ParameterError("bond pair index outside the particle range")
+        if np.any(pairs[:, 0] == pairs[:, 1]):
+            raise ParameterError("a particle cannot be bonded to itself")
+        rmin = self.radius[pairs].min() if pairs.size else None
+        bond.check(rmin)
+        i = pairs.min(axis=1)
+        j = pairs.max(axis=1)
+        nb = i.size
+        f = np.ones(nb) if strength_factors is None else np.asarray(strength_factors, float)
+        if f.shape != (nb,) or (nb and f.min() <= 0):
+            raise ParameterError("strength_factors must be one positive number per bond")
+        d = self.pos[i] - self.pos[j]
+        nrm = d / np.linalg.norm(d, axis=1)[:, None]
+        self.bond_i = np.concatenate([self.bond_i, i]).astype(np.int32)
+        self.bond_j = np.concatenate([self.bond_j, j]).astype(np.int32)
+        self.bond_intact = np.concatenate([self.bond_intact, np.ones(nb, np.uint8)])
+        self.bond_rb = np.concatenate([self.bond_rb, np.full(nb, bond.bond_radius_m)])
+        self.bond_kn = np.concatenate([self.bond_kn, np.full(nb, bond.normal_stiffness_per_area_N_m3)])
+        self.bond_ks = np.concatenate([self.bond_ks, np.full(nb, bond.shear_stiffness_per_area_N_m3)])
+        self.bond_sc = np.concatenate([self.bond_sc, bond.critical_normal_stress_Pa * f])
+        self.bond_tc = np.concatenate([self.bond_tc, bond.critical_shear_stress_Pa * f])
+        for name in ("fn", "mn", "sigma", "tau"):
+            setattr(self, f"bond_{name}", np.concatenate([getattr(self, f"bond_{name}"), np.zeros(nb)]))
+        self.bond_fs = np.vstack([self.bond_fs, np.zeros((nb, 3))])
+        self.bond_mb = np.vstack([self.bond_mb, np.zeros((nb, 3))])
+        self.bond_nrm = np.vstack([self.bond_nrm, nrm])
+        self.bond_break_time = np.concatenate([self.bond_break_time, np.full(nb, -1.0)])
+        self.bond_break_mode = np.concatenate([self.bond_break_mode, np.zeros(nb, np.int8)])
+        self._sort_bonds()
+        self._prepared = False
+        self._stable = None
+        return nb
+
+    def _sort_bonds(self):
+        order = np.lexsort((self.bond_j, self.bond_i))
+        for name in ("i", "j", "intact", "rb", "kn", "ks", "sc", "tc", "fn", "mn", "sigma",
+                     "tau", "fs", "mb", "nrm", "break_time", "break_mode"):
+            setattr(self, f"bond_{name}", np.ascontiguousarray(getattr(self, f"bond_{name}")[order]))
+
+    def pairs_within(self, gap_ratio, indices=None):
+        """(i, j) pairs whose centre distance is below gap_ratio * (r_i + r_j)."""
+        from scipy.spatial import cKDTree
+        check_range("gap_ratio", gap_ratio, 1.0, 2.0)
+        idx = np.arange(self.n_particles) if indices is None else np.asarray(indices)
+        tree = cKDTree(self.pos[idx])
+        rmax = self.radius[idx].max()
+        cand = tree.query_pairs(2 * rmax * gap_ratio, output_type="ndarray")
+        if cand.size == 0:
+            return np.zeros((0, 2), np.int64)
+        a, b = idx[cand[:, 0]], idx[cand[:, 1]]
+        d = np.linalg.norm(self.pos[a] - self.pos[b], axis=1)
+        keep = d < gap_ratio * (self.radius[a] + self.radius[b])
+        return np.column_stack([a[keep], b[keep]])
+
+    def bond_touching(self, gap_ratio, bond: BondParameters, indices=None, strength_factors=None):
+        """Bond every pair closer than gap_ratio * (r_i + r_j); returns the bond count."""
+        pairs = self.pairs_within(gap_ratio, indices)
+        if callable(strength_factors):
+            strength_factors = strength_factors(len(pairs))
+        return self.add_bonds(pairs, bond, strength_factors)
+
+    @property
+    def n_bonds(self):
+        return self.bond_i.shape[0]
+
+    @property
+    def n_intact_bonds(self):
+        return int(self.bond_intact.sum())
+
+    # ------------------------------------------------------------------ walls
+    def _add_wall(self, name, kind, code, material, origin, R, param, mesh=None):
+        if any(w.name == name for w in self.walls):
+            raise ParameterError(f"wall {name!r} is defined twice")
+        k = self.materials.index(material)
+        self.walls.append(Wall(name, kind, material, len(self.walls), mesh))
+        self.wall_type = np.append(self.wall_type, np.int32(code)).astype(np.int32)
+        self.wall_mat = np.append(self.wall_mat, np.int32(k)).astype(np.int32)
+        self.wall_origin = np.vstack([self.wall_origin, np.asarray(origin, float)[None]])
+        self.wall_R = np.concatenate([self.wall_R, np.asarray(R, float)[None]])
+        self.wall_vel = np.vstack([self.wall_vel, np.zeros((1, 3))])
+        self.wall_omega = np.vstack([self.wall_omega, np.zeros((1, 3))])
+        p = np.zeros(4)
+        p[:len(param)] = param
+        self.wall_param = np.vstack([self.wall_param, p[None]])
+        self._prepared = False
+        self._stable = None
+        return self.walls[-1]
+
+    def add_plane(self, name, point, normal, material):
+        """Infinite plane through ``point``; particles live on the side ``normal`` points to."""
+        n = np.asarray(normal, float)
+        if np.linalg.norm(n) == 0:
+            raise ParameterError(f"wall {name!r}: normal must be non-zero")
+        return self._add_wall(name, "plane", 0, material, point, np.eye(3), n / np.linalg.norm(n))
+
+    def add_cylinder(self, name, center, axis, radius_m, length_m=math.inf, inside=True,
+                     material="steel"):
+        """Analytic cylinder; ``inside=True`` keeps particles inside it."""
+        positive(f"{name}.radius_m", radius_m, "m")
+        positive(f"{name}.length_m", length_m, "m")
+        return self._add_wall(name, "cylinder", 1, material, center, _rotation_to(axis),
+                              (radius_m, 0.5 * length_m, 1.0 if inside else 0.0))
+
+    def add_mesh(self, name, mesh, material, origin=(0.0, 0.0, 0.0)):
+        """Triangle mesh given in world coordinates at t = 0; it moves rigidly about
+        ``origin`` (set_wall_motion)."""
+        v = np.asarray(mesh.vertices, float)
+        f = np.asarray(mesh.faces, np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise ParameterError(f"wall {name!r}: mesh needs (V, 3) vertices and (F, 3) faces")
+        if not np.all(np.isfinite(v)):
+            raise ParameterError(f"wall {name!r}: mesh vertices contain NaN or inf")
+        body = v - np.asarray(origin, float)  # body frame = world frame shifted to origin at t = 0
+        return self._add_wall(name, "mesh", 2, material, origin, np.eye(3), (), mesh=(body, f))
+
+    def wall(self, name):
+        for w in self.walls:
+            if w.name == name:
+                return w
+        raise ParameterError(f"unknown wall {name!r}; defined: {', '.join(w.name for w in self.walls)}")
+
+    def set_wall_motion(self, name, velocity_m_s=None, angular_velocity_rad_s=None):
+        """Prescribe the wall's translation velocity and its angular velocity about its origin."""
+        w = self.wall(name).index
+        if velocity_m_s is not None:
+            self.wall_vel[w] = np.asarray(velocity_m_s, float)
+        if angular_velocity_rad_s is not None:
+            self.wall_omega[w] = np.asarray(angular_velocity_rad_s, float)
+
+    def wall_force(self, name):
+        """Force (N) the particles exert on the wall in the last step."""
+        self._ensure_prepared()
+        return self._wall_force[self.wall(name).index].copy()
+
+    def wall_torque(self, name):
+        """Torque (N m) about the wall's origin exerted by the particles in the last step."""
+        self._ensure_prepared()
+        return self._wall_torque[self.wall(name).index].copy()
+
+    def wall_impulse(self, name):
+        self._ensure_prepared()
+        return self._wall_impulse[self.wall(name).index].copy()
+
+    def wall_angular_impulse(self, name):
+        self._ensure_prepared()
+        return self._wall_angular_impulse[self.wall(name).index].copy()
+
+    def _build_mesh_grids(self):
+        rmax = self.radius.max() if self.n_particles else 1e-3
+        tris, lo, cell, dims, off, starts, lists = [], [], [], [], [], [], []
+        ntri = 0
+        ncell_total = 0
+        for w in self.walls:
+            if w.kind != "mesh":
+                lo.append(np.zeros(3))
+                cell.append(1.0)
+                dims.append(np.zeros(3, np.int64))
+                off.append(0)
+                continue
+            v, f = w.mesh
+            t = v[f]  # body-frame triangles
+            bmin = t.min(axis=(0, 1)) - rmax
+            bmax = t.max(axis=(0, 1)) + rmax
+            edge = np.linalg.norm(t[:, 1] - t[:, 0], axis=1).mean()
+            h = max(2.0 * rmax, 0.5 * edge)
+            while np.prod(np.ceil((bmax - bmin) / h)) > 2_000_000:
+                h *= 1.25
+            d = np.maximum(1, np.ceil((bmax - bmin) / h)).astype(np.int64)
+            tmin = np.floor((t.min(axis=1) - rmax - bmin) / h).astype(np.int64).clip(0, d - 1)
+            tmax = np.floor((t.max(axis=1) + rmax - bmin) / h).astype(np.int64).clip(0, d - 1)
+            ncell = int(np.prod(d))
+            buckets = [[] for _ in range(ncell)]
+            for k in range(len(t)):
+                for z in range(tmin[k, 2], tmax[k, 2] + 1):
+                    for y in range(tmin[k, 1], tmax[k, 1] + 1):
+                        for x in range(tmin[k, 0], tmax[k, 0] + 1):
+                            buckets[(z * d[1] + y) * d[0] + x].append(ntri + k)
+            cnt = np.array([len(b) for b in buckets], np.int64)
+            st = np.zeros(ncell + 1, np.int64)
+            np.cumsum(cnt, out=st[1:])
+            base = sum(len(l) for l in lists)
+            starts.append(st + base)
+            lists.append(np.array([k for b in buckets for k in b], np.int64))
+            tris.append(t)
+            lo.append(bmin)
+            cell.append(h)
+            dims.append(d)
+            off.append(ncell_total)
+            ncell_total += ncell + 1
+            ntri += len(t)
+        self._tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        self._grid_lo = np.array(lo, float).reshape(-1, 3)
+        self._grid_cell = np.array(cell, float)
+        self._grid_dims = np.array(dims, np.int64).reshape(-1, 3)
+        self._grid_off = np.array(off, np.int64)
+        self._cell_start = np.concatenate(starts) if starts else np.zeros(1, np.int64)
+        self._cell_tris = np.concatenate(lists) if lists else np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------ time step
+    def stable_time_step(self, impact_speed_m_s=1.0):
+        self.material_tables = self.materials.tables()
+        return stable_time_step(self, impact_speed_m_s)
+
+    def set_time_step(self, dt_s=None, impact_speed_m_s=1.0):
+        """Set dt; None takes the stable value. A dt above the stable one is refused."""
+        crit = self.stable_time_step(impact_speed_m_s)
+        self._stable = crit
+        if dt_s is None:
+            self.dt = crit["stable_s"]
+        else:
+            dt = positive("dt_s", dt_s, "s")
+            if dt > crit["stable_s"] * (1 + 1e-9):
+                gov = min((v, k) for k, v in crit.items() if k != "stable_s")[1]
+                raise ParameterError(
+                    f"dt_s = {dt:.3e} s is above the stable time step {crit['stable_s']:.3e} s "
+                    f"(governed by {gov}); use dt_s <= {crit['stable_s']:.3e}")
+            self.dt = dt
+        return self.dt
+
+    # ------------------------------------------------------------------ stepping
+    def _ensure_prepared(self):
+        if self._prepared:
+            return
+        if self.n_particles == 0:
+            raise ParameterError("the simulation has no particles")
+        self.material_tables = self.materials.tables()
+        self._build_mesh_grids()
+        nw = len(self.walls)
+        self._wall_force = np.zeros((nw, 3))
+        self._wall_torque = np.zeros((nw, 3))
+        self._wall_impulse = getattr(self, "_wall_impulse", np.zeros((nw, 3)))
+        self._wall_angular_impulse = getattr(self, "_wall_angular_impulse", np.zeros((nw, 3)))
+        if self._wall_impulse.shape != (nw, 3):
+            self._wall_impulse = np.zeros((nw, 3))
+            self._wall_angular_impulse = np.zeros((nw, 3))
+        hist = getattr(self, "wall_hist", None)
+        if hist is None or hist.shape != (self.n_particles, nw, 3):
+            self.wall_hist = np.zeros((self.n_particles, nw, 3))
+        n = self.n_particles
+        self.skin = self.skin_ratio * self.radius[self.active.astype(bool)].max() \
+            if self.active.any() else 1e-3
+        self._bond_start = np.searchsorted(self.bond_i, np.arange(n + 1)).astype(np.int64)
+        self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
+        if not hasattr(self, "pair_j") or getattr(self, "_pairs_n", -1) != n:
+            self._rebuild_pairs(keep_history=False)
+        self._prepared = True
+        if self.dt is None:
+            self.set_time_step()
+        self._compute_forces()
+
+    def _rebuild_pairs(self, keep_history=True):
+        from model.engine.neighbour import transfer_history
+        start, pj, pi = build_pairs(self.pos, self.radius, self.active, self.skin)
+        if keep_history and hasattr(self, "pair_j"):
+            self.pair_hist = transfer_history(self.pair_start, self.pair_j, self.pair_hist,
+                                              start, pj, pi)
+        else:
+            self.pair_hist = np.zeros((pj.shape[0], 3))
+        self.pair_start, self.pair_j, self.pair_i = start, pj, pi
+        self.rev_start, self.rev_pair = build_reverse(self.n_particles, pj)
+        self.x_ref = self.pos.copy()
+        self._pairs_n = self.n_particles
+
+    def _args(self):
+        return (self.pos, self.vel, self.omega, self.quat, self.force, self.torque, self.radius,
+                self.mass, self.inertia, self.mat, self.active, self.x_ref,
+                self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
+                self.rev_pair,
+                self.bond_i, self.bond_j, self.bond_intact, self.bond_rb, self.bond_kn,
+                self.bond_ks, self.bond_sc, self.bond_tc, self.bond_fn, self.bond_fs,
+                self.bond_mn, self.bond_mb, self.bond_nrm, self.bond_sigma, self.bond_tau,
+                self.bond_break_time, self.bond_break_mode, self._bond_start,
+                self._bond_rev_start, self._bond_rev,
+                self.wall_type, self.wall_mat, self.wall_origin, self.wall_R, self.wall_vel,
+                self.wall_omega, self.wall_param, self._tri, self._grid_lo, self._grid_cell,
+                self._grid_dims, self._grid_off, self._cell_start, self._cell_tris,
+                self.wall_hist, self._wall_force, self._wall_torque, self._wall_impulse,
+                self._wall_angular_impulse)
+
+    def _compute_forces(self):
+        """Forces at the current state without advancing history (dt = 0 in the laws)."""
+        E, G, C, MU, MUR = self.material_tables
+        n = self.n_particles
+        npair = self.pair_j.shape[0]
+        nb = self.n_bonds
+        nw = len(self.walls)
+        pf, pti, ptj, pe = (np.zeros((npair, 3)) for _ in range(4))
+        bf, bti, btj = (np.zeros((nb, 3)) for _ in range(3))
+        be = np.zeros(nb)
+        hist = self.pair_hist.copy()
+        core.pair_forces(0.0, self.pos, self.vel, self.omega, self.radius, self.mass,
+                         self.inertia, self.mat, self.active, self.pair_i, self.pair_j, hist,
+                         pf, pti, ptj, pe, E, G, C, MU, MUR, False)
+        bstate = [a.copy() for a in (self.bond_intact, self.bond_fn, self.bond_fs, self.bond_mn,
+                                     self.bond_mb, self.bond_nrm, self.bond_break_time,
+                                     self.bond_break_mode)]
+        core.bond_forces(0.0, self.time_s, self.pos, self.vel, self.omega, self.radius,
+                         self.bond_i, self.bond_j, bstate[0], self.bond_rb, self.bond_kn,
+                         self.bond_ks, self.bond_sc, self.bond_tc, bstate[1], bstate[2],
+                         bstate[3], bstate[4], bstate[5], self.bond_sigma, self.bond_tau,
+                         bstate[6], bstate[7], bf, bti, btj, be)
+        wf = np.zeros((core.N_CHUNKS, nw, 3))
+        wt = np.zeros((core.N_CHUNKS, nw, 3))
+        ech = np.zeros((core.N_CHUNKS, core.N_ENERGY))
+        whist = self.wall_hist.copy()
+        core.gather_kick(0.0, self.pos, self.vel, self.omega, self.radius, self.mass,
+                         self.inertia, self.mat, self.active, self.force, self.torque,
+                         self.pair_start, self.rev_start, self.rev_pair, pf, pti, ptj, pe,
+                         self._bond_start, self._bond_rev_start, self._bond_rev, bf, bti, btj, be,
+                         self.wall_type, self.wall_mat, self.wall_origin, self.wall_R,
+                         self.wall_vel, self.wall_omega, self.wall_param, self._tri,
+                         self._grid_lo, self._grid_cell, self._grid_dims, self._grid_off,
+                         self._cell_start, self._cell_tris, whist, E, G, C, MU, MUR,
+                         self.gravity, self.local_damping, False, wf, wt, ech, False)
+        self._wall_force[:] = wf.sum(axis=0)
+        self._wall_torque[:] = wt.sum(axis=0)
+
+    _STATE = ("pos", "vel", "omega", "quat", "force", "torque", "active", "x_ref", "pair_start",
+              "pair_j", "pair_i", "pair_hist", "rev_start", "rev_pair", "bond_intact", "bond_fn",
+              "bond_fs", "bond_mn", "bond_mb", "bond_nrm", "bond_sigma", "bond_tau",
+              "bond_break_time", "bond_break_mode", "wall_origin", "wall_R", "wall_vel",
+              "wall_omega", "wall_hist", "_wall_force", "_wall_torque", "_wall_impulse",
+              "_wall_angular_impulse", "energy")
+
+    def _snapshot(self):
+        return {k: getattr(self, k).copy() for k in self._STATE}, (self.time_s, self.step, self.rebuilds)
+
+    def _restore(self, snap):
+        arrays, (t, s, r) = snap
+        for k, v in arrays.items():
+            setattr(self, k, v)
+        self.time_s, self.step, self.rebuilds = t, s, r
+
+    def run(self, nsteps, chunk_steps=1000, callback=None, progress=False, desc="DEM"):
+        """Advance ``nsteps`` steps. ``callback(sim)`` runs after every chunk; returning
+        True stops the run early. On NaN or runaway energy the state before the failing
+        chunk is restored and SimulationUnstable is raised."""
+        self._ensure_prepared()
+        nsteps = int(nsteps)
+        if nsteps < 0:
+            raise ParameterError(f"nsteps = {nsteps} is outside the allowed range [0, inf)")
+        E, G, C, MU, MUR = self.material_tables
+        ke_limit = self.ke_limit_J if self.ke_limit_J is not None else math.inf
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=nsteps, desc=desc, unit="step", mininterval=1.0)
+        left = nsteps
+        try:
+            while left > 0:
+                k = min(chunk_steps, left)
+                snap = self._snapshot()
+                out = core.run_steps(k, self.dt, self.time_s, self.skin, self.check_every,
+                                     ke_limit, *self._args(), E, G, C, MU, MUR, self.gravity,
+                                     self.local_damping, self.track_energy, self.energy)
+                status, done, reb, t = out[:4]
+                (self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
+                 self.rev_pair) = out[4:]
+                self.step += done
+                self.time_s = t
+                self.rebuilds += reb
+                left -= done
+                if bar is not None:
+                    bar.update(done)
+                if status != core.STATUS_OK:
+                    what = "non-finite positions or velocities" if status == core.STATUS_NONFINITE \
+                        else f"kinetic energy above the limit {ke_limit:.3g} J"
+                    bad_step = self.step
+                    self._restore(snap)
+                    raise SimulationUnstable(
+                        f"run stopped at step {bad_step} (t = {t:.6g} s): {what}. The state "
+                        f"at step {self.step} (t = {self.time_s:.6g} s) was restored; "
+                        f"dt = {self.dt:.3e} s, stable estimate "
+                        f"{(self._stable or {}).get('stable_s', float('nan')):.3e} s")
+                if callback is not None and callback(self):
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    # ------------------------------------------------------------------ observables
+    def kinetic_energy(self):
+        a = self.active.astype(bool)
+        return float(0.5 * np.sum(self.mass[a] * np.sum(self.vel[a] ** 2, axis=1))
+                     + 0.5 * np.sum(self.inertia[a] * np.sum(self.omega[a] ** 2, axis=1)))
+
+    def stored_energy(self):
+        """(contact elastic J, bond elastic J, wall contact elastic J)."""
+        self._ensure_prepared()
+        E, G, C, MU, MUR = self.material_tables
+        ec, eb = core.stored_energy(self.pos, self.radius, self.mass, self.active, self.pair_i,
+                                    self.pair_j, self.pair_hist, self.mat, E, G,
+                                    self.bond_intact, self.bond_rb, self.bond_kn, self.bond_ks,
+                                    self.bond_fn, self.bond_fs, self.bond_mn, self.bond_mb)
+        ew = 0.0
+        for w in self.walls:
+            if w.kind == "plane":
+                n = self.wall_R[w.index] @ self.wall_param[w.index, :3]
+                dist = (self.pos - self.wall_origin[w.index]) @ n
+                delta = self.radius - dist
+            elif w.kind == "cylinder":
+                b = (self.pos - self.wall_origin[w.index]) @ self.wall_R[w.index]
+                rho = np.hypot(b[:, 0], b[:, 1])
+                rc = self.wall_param[w.index, 0]
+                delta = self.radius - (rc - rho if self.wall_param[w.index, 2] > 0.5 else rho - rc)
+                delta[np.abs(b[:, 2]) > self.wall_param[w.index, 1]] = 0.0
+            else:
+                continue  # meshes: not included (use planes for ledger tests)
+            sel = (delta > 0) & (self.active > 0)
+            Es = E[self.mat[sel], self.wall_mat[w.index]]
+            Gs = G[self.mat[sel], self.wall_mat[w.index]]
+            d = delta[sel]
+            r = self.radius[sel]
+            ew += float(np.sum(8.0 / 15.0 * Es * np.sqrt(r) * d ** 2.5))
+            St = 8.0 * Gs * np.sqrt(r * d)
+            ew += float(np.sum(0.5 * St * np.sum(self.wall_hist[sel, w.index] ** 2, axis=1)))
+        return float(ec), float(eb), ew
+
+    def energy_ledger(self):
+        """Energy ledger (J): kinetic, stored, dissipated, work in, and the balance error.
+        Needs ``track_energy=True`` from the start of the run."""
+        ec, eb, ew = self.stored_energy()
+        e = dict(zip(core.ENERGY_NAMES, self.energy.tolist()))
+        gpot = -float(np.sum(self.mass[self.active > 0] * (self.pos[self.active > 0] @ self.gravity)))
+        led = dict(kinetic_J=self.kinetic_energy(), contact_elastic_J=ec, bond_elastic_J=eb,
+                   wall_contact_elastic_J=ew, **e)
+        led["dissipated_J"] = (e["contact_damping_J"] + e["friction_J"] + e["rolling_friction_J"]
+                               + e["local_damping_J"] + e["bond_breakage_J"])
+        led["stored_J"] = ec + eb + ew
+        led["work_in_J"] = e["wall_work_J"] + e["gravity_work_J"]
+        led["gravity_potential_J"] = gpot
+        return led
+
+    def fragments(self):
+        """Fragment id per particle: connected components of intact bonds (active only)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        n = self.n_particles
+        ok = self.bond_intact.astype(bool)
+        g = coo_matrix((np.ones(ok.sum()), (self.bond_i[ok], self.bond_j[ok])), shape=(n, n))
+        _, lab = connected_components(g, directed=False)
+        lab = lab.astype(np.int64)
+        lab[self.active == 0] = -1
+        return lab
+
+    def contact_count(self):
+        d = np.linalg.norm(self.pos[self.pair_i] - self.pos[self.pair_j], axis=1)
+        return int(np.sum(d < self.radius[self.pair_i] + self.radius[self.pair_j]))
+
+    # ------------------------------------------------------------------ checkpoints
+    _STATIC = ("radius", "mass", "inertia", "mat", "cluster", "bond_i", "bond_j", "bond_rb",
+               "bond_kn", "bond_ks", "bond_sc", "bond_tc", "wall_type", "wall_mat", "wall_param")
+
+    def save_checkpoint(self, path):
+        """Write the complete state (npz): a run resumed from it continues bit for bit."""
+        self._ensure_prepared()
+        arrays = {k: getattr(self, k) for k in self._STATE + self._STATIC}
+        for w in self.walls:
+            if w.kind == "mesh":
+                arrays[f"mesh_{w.index}_vertices"] = w.mesh[0]
+                arrays[f"mesh_{w.index}_faces"] = w.mesh[1]
+        meta = dict(version=CHECKPOINT_VERSION, time_s=self.time_s, step=self.step,
+                    rebuilds=self.rebuilds, dt=self.dt, skin_ratio=self.skin_ratio,
+                    local_damping=self.local_damping, track_energy=self.track_energy,
+                    ke_limit_J=self.ke_limit_J, check_every=self.check_every,
+                    gravity=self.gravity.tolist(),
+                    walls=[dict(name=w.name, kind=w.kind, material=w.material) for w in self.walls],
+                    materials=dict(
+                        materials={m.name: dict(youngs_modulus_Pa=m.youngs_modulus_Pa,
+                                                poisson_ratio=m.poisson_ratio,
+                                                density_kg_m3=m.density_kg_m3)
+                                   for m in self.materials.materials},
+                        interactions=[dict(pair=sorted(k) if len(k) == 2 else [next(iter(k))] * 2,
+                                           **asdict(v)) for k, v in self.materials.interactions.items()],
+                        restitution_mode=self.materials.restitution_mode))
+        tmp = str(path) + ".tmp.npz"
+        np.savez(tmp, meta=np.array(json.dumps(meta)), **arrays)
+        import os
+        os.replace(tmp, path)
+
+    @classmethod
+    def load_checkpoint(cls, path):
+        from model.materials import MaterialTable
+        z = np.load(path, allow_pickle=False)
+        meta = json.loads(str(z["meta"]))
+        if meta["version"] != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint version {meta['version']} is not {CHECKPOINT_VERSION}")
+        md = meta["materials"]
+        mt = MaterialTable.from_dict(md, md.get("restitution_mode", "exact"))
+        sim = cls(mt, gravity=meta["gravity"], skin_ratio=meta["skin_ratio"],
+                  local_damping=meta["local_damping"], track_energy=meta["track_energy"],
+                  ke_limit_J=meta["ke_limit_J"], check_every=meta["check_every"])
+        for k in cls._STATE + cls._STATIC:
+            setattr(sim, k, np.array(z[k]))
+        sim.walls = []
+        for k, w in enumerate(meta["walls"]):
+            mesh = (np.array(z[f"mesh_{k}_vertices"]), np.array(z[f"mesh_{k}_faces"])) \
+                if w["kind"] == "mesh" else None
+            sim.walls.append(Wall(w["name"], w["kind"], w["material"], k, mesh))
+        sim.time_s, sim.step, sim.rebuilds, sim.dt = meta["time_s"], meta["step"], meta["rebuilds"], meta["dt"]
+        sim._pairs_n = sim.n_particles
+        saved = {k: getattr(sim, k).copy() for k in ("force", "torque", "_wall_force", "_wall_torque")}
+        sim._prepare_from_checkpoint()
+        for k, v in saved.items():
+            setattr(sim, k, v)
+        return sim
+
+    def _prepare_from_checkpoint(self):
+        self.material_tables = self.materials.tables()
+        self._build_mesh_grids()
+        n = self.n_particles
+        self.skin = self.skin_ratio * self.radius[self.active.astype(bool)].max()
+        self._bond_start = np.searchsorted(self.bond_i, np.arange(n + 1)).astype(np.int64)
+        self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
+        self._prepared = True
+
+    def mesh_world_vertices(self, name):
+        """Current world coordinates of a mesh wall's vertices, and its faces."""
+        w = self.wall(name)
+        v, f = w.mesh
+        return v @ self.wall_R[w.index].T + self.wall_origin[w.index], f

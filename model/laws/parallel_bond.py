@@ -1,0 +1,92 @@
+"""Parallel bond of Potyondy & Cundall (2004), incremental form, max-stress breakage.
+
+A bond is an elastic cylinder of radius R_B between two spheres (A = pi R_B^2,
+J = pi R_B^4 / 2, I = J / 2). Every step its force and moment grow from the relative
+motion at the bond centre:
+
+    dF_n = -S_n A v_n dt      dF_s = -S_s A v_s dt
+    dM_n = -S_s J w_n dt      dM_b = -S_n I w_b dt
+
+and the stored shear force and bending moment are first rotated with the bond (the
+rotation that carries last step's normal to this step's, then the mean spin about it).
+It breaks when the largest tensile stress -F_n/A + |M_b| R_B / I exceeds sigma_c or the
+largest shear stress |F_s|/A + |M_n| R_B / J exceeds tau_c; a broken bond never re-forms.
+
+Conventions: n points from j to i; v, w are the motion of i relative to j; F_n > 0 is
+compression; all forces and moments returned act on i (j gets the opposite force, the
+opposite moments, and the lever torque of -F_s about its own centre).
+"""
+import math
+
+from numba import njit
+
+SPEC = dict(slot="bond", choice="parallel_bond",
+            params=("normal_stiffness_per_area_N_m3", "shear_stiffness_per_area_N_m3",
+                    "critical_normal_stress_Pa", "critical_shear_stress_Pa", "bond_radius_m"),
+            history=("normal_force_N", "shear_force_N_xyz", "twist_moment_Nm",
+                     "bending_moment_Nm_xyz", "normal_xyz"),
+            source="Potyondy & Cundall (2004), Int. J. Rock Mech. Min. Sci. 41, 1329-1364")
+
+
+@njit(cache=True, inline="always")
+def _rotate(vx, vy, vz, kx, ky, kz, c, s):
+    """Rodrigues rotation of v about unit axis k by the angle with cosine c and sine s."""
+    dot = kx * vx + ky * vy + kz * vz
+    cx = ky * vz - kz * vy
+    cy = kz * vx - kx * vz
+    cz = kx * vy - ky * vx
+    return (vx * c + cx * s + kx * dot * (1.0 - c),
+            vy * c + cy * s + ky * dot * (1.0 - c),
+            vz * c + cz * s + kz * dot * (1.0 - c))
+
+
+@njit(cache=True, inline="always")
+def rotate_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, spin):
+    """Carry a vector lying in the old bond plane (normal o) into the new one (normal n).
+
+    First the smallest rotation o -> n, then a rotation by ``spin`` radians about n; a left
+    over normal component (round-off) is removed.
+    """
+    kx = oy * nz - oz * ny
+    ky = oz * nx - ox * nz
+    kz = ox * ny - oy * nx
+    s = math.sqrt(kx * kx + ky * ky + kz * kz)
+    if s > 1e-14:
+        c = ox * nx + oy * ny + oz * nz
+        vx, vy, vz = _rotate(vx, vy, vz, kx / s, ky / s, kz / s, c, s)
+    if spin != 0.0:
+        vx, vy, vz = _rotate(vx, vy, vz, nx, ny, nz, math.cos(spin), math.sin(spin))
+    d = vx * nx + vy * ny + vz * nz
+    return vx - d * nx, vy - d * ny, vz - d * nz
+
+
+@njit(cache=True, inline="always")
+def bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb):
+    """(sigma_max, tau_max) of a bond: tension positive."""
+    area = math.pi * rb * rb
+    polar = 0.5 * math.pi * rb ** 4
+    inertia = 0.5 * polar
+    fs = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
+    mb = math.sqrt(mbx * mbx + mby * mby + mbz * mbz)
+    sigma = -fn / area + mb * rb / inertia
+    tau = fs / area + abs(mn) * rb / polar
+    return sigma, tau
+
+
+@njit(cache=True, inline="always")
+def bond_energy(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb, kn, ks):
+    """Elastic energy stored in a bond (J)."""
+    area = math.pi * rb * rb
+    polar = 0.5 * math.pi * rb ** 4
+    inertia = 0.5 * polar
+    return (fn * fn / (2.0 * kn * area)
+            + (fsx * fsx + fsy * fsy + fsz * fsz) / (2.0 * ks * area)
+            + mn * mn / (2.0 * ks * polar)
+            + (mbx * mbx + mby * mby + mbz * mbz) / (2.0 * kn * inertia))
+
+
+def bond_section(rb):
+    """(A, J, I) of a bond of radius rb (m^2, m^4, m^4)."""
+    area = math.pi * rb ** 2
+    polar = 0.5 * math.pi * rb ** 4
+    return area, polar, 0.5 * polar
