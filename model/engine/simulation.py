@@ -145,6 +145,20 @@ class Simulation:
         self._stable = None
         return np.arange(start, start + n)
 
+    def set_radii(self, radii):
+        """Change particle radii keeping each particle's density (used by packing by
+        radius growth); the neighbour list is rebuilt and contact history cleared."""
+        r = np.broadcast_to(np.asarray(radii, float), (self.n_particles,)).copy()
+        if r.min() <= 0:
+            raise ParameterError(f"particle radius = {r.min()} m is outside the allowed range (0, inf) m")
+        rho = self.mass / (4.0 / 3.0 * np.pi * self.radius ** 3)
+        self.radius = r
+        self.mass = rho * 4.0 / 3.0 * np.pi * r ** 3
+        self.inertia = 0.4 * self.mass * r ** 2
+        self._prepared = False
+        self._pairs_n = -1
+        self._stable = None
+
     @property
     def n_particles(self):
         return self.pos.shape[0]
