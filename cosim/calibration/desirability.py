@@ -15,8 +15,8 @@ the limits, and D = 0 on a whole region where a gradient method has nothing to f
 
 1. *Steering* (smooth, defined everywhere): minimise sum r_i g_i(y_i) with a piecewise
    quadratic deviation g (C1: for a target ((y-T)/(T-L))^2 below T and ((y-T)/(U-T))^2
-   above; for maximise (max(0, U-y)/(U-L))^2; for minimise (max(0, y-L)/(U-L))^2; a heavy
-   penalty outside in-range limits). When all targets can be met this already gives D = 1.
+   above; for maximise (max(0, U-y)/(U-L))^2; for minimise (max(0, y-L)/(U-L))^2), with
+   in-range goals as constraints. When all targets can be met this already gives D = 1.
 2. *Exact* (from each phase-1 point with D > 0): maximise log D in epigraph form, which is
    smooth and exact: ``log d_target = min(w_low log((y-L)/(T-L)), w_high log((U-y)/(U-T)))``
    and ``log d_max = min(0, w log((y-L)/(U-L)))`` etc., so we maximise sum r_i t_i subject to
@@ -89,8 +89,9 @@ class Goal:
             return np.clip((y - L) / (U - L), 0.0, 1.0) ** self.weight
         if self.kind == "minimise":
             return np.clip((U - y) / (U - L), 0.0, 1.0) ** self.weight
-        if self.kind == "in_range":
-            return ((y >= L) & (y <= U)).astype(float)
+        if self.kind == "in_range":  # tolerance: the NLP meets its constraints to ~1e-8
+            tol = 1e-7 * (U - L)
+            return ((y >= L - tol) & (y <= U + tol)).astype(float)
         T = self.target
         lower = np.clip((y - L) / (T - L), 0.0, 1.0) ** self.weight
         upper = np.clip((U - y) / (U - T), 0.0, 1.0) ** (self.weight_high or self.weight)
@@ -238,7 +239,7 @@ def optimise_desirability(fits: Mapping[str, FitResult] | Sequence[FitResult], g
     weights = [g for g in goals if g.kind != "in_range"]
 
     # ---- phase 1: smooth steering loss
-    loss = 0
+    loss = ca.SX(0)
     for g in goals:
         y, L, U = yexpr[g.response], g.low, g.high
         if g.kind == "target":
@@ -248,11 +249,15 @@ def optimise_desirability(fits: Mapping[str, FitResult] | Sequence[FitResult], g
             loss += g.importance * (ca.fmax(0, U - y) / (U - L)) ** 2
         elif g.kind == "minimise":
             loss += g.importance * (ca.fmax(0, y - L) / (U - L)) ** 2
-        else:
-            loss += 100.0 * ((ca.fmax(0, L - y)) ** 2 + (ca.fmax(0, y - U)) ** 2) / (U - L) ** 2
+    rng_goals = [g for g in goals if g.kind == "in_range"]
+    rng_g = [yexpr[g.response] for g in rng_goals]
+    rng_lb, rng_ub = [g.low for g in rng_goals], [g.high for g in rng_goals]
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.tol": 1e-12, "ipopt.max_iter": 500}
-    solver1 = ca.nlpsol("steer", "ipopt", {"x": z, "f": loss}, opts)
+    nlp1 = {"x": z, "f": loss}
+    if rng_goals:
+        nlp1["g"] = ca.vertcat(*rng_g)
+    solver1 = ca.nlpsol("steer", "ipopt", nlp1, opts)
 
     # ---- phase 2: exact log-desirability in epigraph form
     t = ca.SX.sym("t", len(weights))
@@ -270,11 +275,9 @@ def optimise_desirability(fits: Mapping[str, FitResult] | Sequence[FitResult], g
             cons.append(b - t[j])
             cl.append(0.0)
             cu.append(np.inf)
-    for g in goals:
-        if g.kind == "in_range":
-            cons.append(yexpr[g.response])
-            cl.append(g.low)
-            cu.append(g.high)
+    cons += rng_g
+    cl += rng_lb
+    cu += rng_ub
     rsum = sum(g.importance for g in weights) or 1.0
     obj2 = -sum(g.importance * t[j] for j, g in enumerate(weights)) / rsum
     solver2 = None
@@ -291,7 +294,7 @@ def optimise_desirability(fits: Mapping[str, FitResult] | Sequence[FitResult], g
     starts = qmc.LatinHypercube(d=len(free), seed=seed).random(max(1, int(n_starts)))
     candidates = []
     for z0 in starts:
-        s1 = solver1(x0=z0, lbx=0.0, ubx=1.0)
+        s1 = solver1(x0=z0, lbx=0.0, ubx=1.0, **({"lbg": rng_lb, "ubg": rng_ub} if rng_goals else {}))
         z1 = np.clip(np.asarray(s1["x"]).ravel(), 0.0, 1.0)
         nat, preds, D1 = evaluate(z1)
         best = (D1, -float(s1["f"]), z1)
