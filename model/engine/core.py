@@ -21,7 +21,7 @@ from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
 from model.laws.parallel_bond import bond_stresses, rotate_to_frame, bond_energy
 
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
-                "bond_breakage_J", "wall_work_J", "gravity_work_J")
+                "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
 N_ENERGY = len(ENERGY_NAMES)
 N_CHUNKS = 128
 MAX_WALL_CONTACTS = 4
@@ -294,7 +294,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,
                 wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
                 tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
-                Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping, track,
+                Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
                 wall_f_ch, wall_t_ch, energy_ch, kick):
     n = pos.shape[0]
     nw = wall_type.shape[0]
@@ -430,6 +430,13 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
             if track:
                 energy_ch[c, 6] += mg * (gravity[0] * vel[i, 0] + gravity[1] * vel[i, 1]
                                          + gravity[2] * vel[i, 2]) * dt
+            # optional per-particle external force (N), e.g. a load on a test specimen
+            fx += ext_force[i, 0]
+            fy += ext_force[i, 1]
+            fz += ext_force[i, 2]
+            if track:
+                energy_ch[c, 7] += (ext_force[i, 0] * vel[i, 0] + ext_force[i, 1] * vel[i, 1]
+                                    + ext_force[i, 2] * vel[i, 2]) * dt
             if local_damping > 0.0:
                 al = local_damping
                 dfx = -al * abs(fx) * np.sign(vel[i, 0])
@@ -498,7 +505,8 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
               tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
               wall_force, wall_torque, wall_impulse, wall_angular_impulse,
-              Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping, track, energy):
+              Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
+              energy):
     """Advance nsteps. Returns (status, steps_done, rebuilds, pair arrays...)."""
     n = pos.shape[0]
     nw = wall_type.shape[0]
@@ -547,8 +555,8 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                     bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,
                     wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
                     tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
-                    wall_hist, Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, local_damping,
-                    track, wall_f_ch, wall_t_ch, energy_ch, True)
+                    wall_hist, Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force,
+                    local_damping, track, wall_f_ch, wall_t_ch, energy_ch, True)
         for w in range(nw):
             for k in range(3):
                 sf = 0.0

@@ -88,6 +88,9 @@ class Simulation:
         self.pos, self.vel, self.omega = z3.copy(), z3.copy(), z3.copy()
         self.quat = np.zeros((0, 4))
         self.force, self.torque = z3.copy(), z3.copy()
+        # optional constant external force per particle (N), added to gravity each step;
+        # its work goes to the ledger's external_work_J
+        self.external_force = z3.copy()
         self.radius = np.zeros(0)
         self.mass = np.zeros(0)
         self.inertia = np.zeros(0)
@@ -134,6 +137,7 @@ class Simulation:
         self.quat = np.vstack([self.quat, q])
         self.force = np.vstack([self.force, np.zeros((n, 3))])
         self.torque = np.vstack([self.torque, np.zeros((n, 3))])
+        self.external_force = np.vstack([self.external_force, np.zeros((n, 3))])
         self.radius = np.concatenate([self.radius, r])
         self.mass = np.concatenate([self.mass, m])
         self.inertia = np.concatenate([self.inertia, 0.4 * m * r ** 2])
@@ -506,7 +510,8 @@ class Simulation:
                          self.wall_vel, self.wall_omega, self.wall_param, self._tri,
                          self._grid_lo, self._grid_cell, self._grid_dims, self._grid_off,
                          self._cell_start, self._cell_tris, whist, E, G, C, MU, MUR,
-                         self.gravity, self.local_damping, False, wf, wt, ech, False)
+                         self.gravity, self.external_force, self.local_damping, False, wf, wt,
+                         ech, False)
         self._wall_force[:] = wf.sum(axis=0)
         self._wall_torque[:] = wt.sum(axis=0)
 
@@ -515,7 +520,7 @@ class Simulation:
               "bond_fs", "bond_mn", "bond_mb", "bond_nrm", "bond_sigma", "bond_tau",
               "bond_break_time", "bond_break_mode", "wall_origin", "wall_R", "wall_vel",
               "wall_omega", "wall_hist", "_wall_force", "_wall_torque", "_wall_impulse",
-              "_wall_angular_impulse", "energy")
+              "_wall_angular_impulse", "energy", "external_force")
 
     def _snapshot(self):
         return {k: getattr(self, k).copy() for k in self._STATE}, (self.time_s, self.step, self.rebuilds)
@@ -535,6 +540,10 @@ class Simulation:
         if nsteps < 0:
             raise ParameterError(f"nsteps = {nsteps} is outside the allowed range [0, inf)")
         E, G, C, MU, MUR = self.material_tables
+        ext = np.ascontiguousarray(self.external_force, dtype=float)
+        if ext.shape != self.pos.shape or not np.all(np.isfinite(ext)):
+            raise ParameterError("external_force must be a finite (n_particles, 3) array in N")
+        self.external_force = ext
         ke_limit = self.ke_limit_J if self.ke_limit_J is not None else math.inf
         bar = None
         if progress:
@@ -547,7 +556,8 @@ class Simulation:
                 snap = self._snapshot()
                 out = core.run_steps(k, self.dt, self.time_s, self.skin, self.check_every,
                                      ke_limit, *self._args(), E, G, C, MU, MUR, self.gravity,
-                                     self.local_damping, self.track_energy, self.energy)
+                                     self.external_force, self.local_damping,
+                                     self.track_energy, self.energy)
                 status, done, reb, t = out[:4]
                 (self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
                  self.rev_pair) = out[4:]
@@ -623,7 +633,7 @@ class Simulation:
         led["dissipated_J"] = (e["contact_damping_J"] + e["friction_J"] + e["rolling_friction_J"]
                                + e["local_damping_J"] + e["bond_breakage_J"])
         led["stored_J"] = ec + eb + ew
-        led["work_in_J"] = e["wall_work_J"] + e["gravity_work_J"]
+        led["work_in_J"] = e["wall_work_J"] + e["gravity_work_J"] + e["external_work_J"]
         led["gravity_potential_J"] = gpot
         return led
 
