@@ -286,7 +286,8 @@ class FitResult:
         a = self.anova
         lines = [
             f"ANOVA for {self.model_type} model, response {self.response}",
-            "(Type III partial sums of squares; factors coded -1/+1 at natural min/max)",
+            "(Type III partial sums of squares; coded -1/+1 = "
+            + ", ".join(f"{f.name} {f.low:g}/{f.high:g}" for f in self.factors) + ")",
             f"{'Source':<14}{'Sum of Squares':>16}{'df':>5}{'Mean Square':>15}{'F-value':>11}{'p-value':>11}",
         ]
         for src, row in a.iterrows():
@@ -613,6 +614,7 @@ class PBResult:
             f"Plackett-Burman screening, response {self.response}",
             f"error estimate: {self.error_source}; SS {self.error_ss:.6g} on {self.error_df} df, "
             f"s.e.(effect) {self.se_effect:.4g}",
+            "(orthogonal two-level design: effect SS = n effect^2 / 4, Type I = Type III)",
             f"{'Term':<10}{'Effect':>12}{'Coefficient':>13}{'Sum of Sq':>14}{'% Contr':>9}{'t':>9}{'p-value':>10}{'Rank':>6}",
         ]
         for _, r in pd.concat([self.effects, self.dummy_effects]).iterrows():

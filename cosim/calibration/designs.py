@@ -334,7 +334,7 @@ def central_composite(factors: Sequence[Factor], alpha: str | float = "rotatable
 # --------------------------------------------------------------------------------------
 # steepest ascent / descent
 # --------------------------------------------------------------------------------------
-def steepest_ascent_path(coefficients: Mapping[str, float], factors: Sequence[Factor], *,
+def steepest_ascent_path(coefficients, factors: Sequence[Factor] | None = None, *,
                          base: str | None = None, step_coded: float | None = None,
                          step_natural: float | None = None, steps: int = 8,
                          direction: str = "ascent", target: float | None = None,
@@ -348,13 +348,21 @@ def steepest_ascent_path(coefficients: Mapping[str, float], factors: Sequence[Fa
     with the largest |b_i|. ``direction="target"`` moves toward ``target``: ascent if the
     prediction at the origin is below it, descent otherwise (needs ``intercept`` = b0).
 
-    ``coefficients`` maps factor names to coded coefficients (b_i; a fitted first-order
-    :class:`~cosim.calibration.analysis.FitResult` gives them as ``fit.linear_coefficients()``).
+    ``coefficients`` maps factor names to coded coefficients b_i, or is a fitted
+    :class:`~cosim.calibration.analysis.FitResult` (then ``factors`` and ``intercept`` default
+    to its coding and b0, and its main-effect coefficients are used).
     Factors missing from ``coefficients`` do not move. ``origin`` (coded, default 0 = the
     design centre), ``fixed`` (natural values of factors kept out of the path, reported as
     columns). Returns a table: step, ``<name>_coded``, ``<name>`` (natural), and
     ``predicted`` when ``intercept`` is given (first-order extrapolation, a guide only).
     """
+    if hasattr(coefficients, "linear_coefficients"):  # a FitResult
+        fit = coefficients
+        factors = fit.factors if factors is None else factors
+        intercept = float(fit.params[0]) if intercept is None else intercept
+        coefficients = fit.linear_coefficients()
+    if factors is None:
+        raise DesignError("steepest_ascent_path needs the factors (coding) of the model")
     factors = _as_factors(factors)
     names = [f.name for f in factors]
     b = np.array([float(coefficients.get(n, 0.0)) for n in names])

@@ -197,3 +197,14 @@ def test_steepest_ascent_path_direction_and_steps():
     assert t.attrs["direction"] == "descent"
     with pytest.raises(DesignError):
         steepest_ascent_path(b, fs, base="Z", step_coded=0.5)
+
+
+def test_steepest_ascent_from_a_fit_of_the_study_screening():
+    from cosim.calibration.analysis import fit_response_surface, paper_table, read_runs_csv
+
+    fit = fit_response_surface(read_runs_csv(paper_table("pb_runs.csv")), list("ABDE"), "F_R", "linear")
+    p = steepest_ascent_path(fit, base="E", step_natural=0.0125, steps=3)
+    b = fit.linear_coefficients()
+    np.testing.assert_allclose(p.E_coded, 0.5 * p.step)
+    np.testing.assert_allclose(p.A_coded, 0.5 * p.step * b["A"] / b["E"])
+    np.testing.assert_allclose(p.predicted, fit.predict(p[list("ABDE")]))  # first order: exact

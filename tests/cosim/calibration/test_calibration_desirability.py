@@ -1,7 +1,6 @@
 """Derringer-Suich desirability and its optimisation (CasADi/IPOPT), checked against grids."""
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from cosim.calibration.analysis import fit_response_surface, paper_table, read_runs_csv
