@@ -145,7 +145,7 @@ class OptimisationResult:
     def summary_text(self, max_solutions: int = 3) -> str:
         lines = ["Goals:"]
         for g in self.goals:
-            extra = f" target {g.target:g}" if g.kind == "target" else ""
+            extra = f" {g.target:g}" if g.kind == "target" else ""
             lines.append(f"  {g.response:<8} {g.kind}{extra}  limits [{g.low:g}, {g.high:g}]  "
                          f"weight {g.weight:g}  importance {g.importance:g}")
         lines.append("Factor box: " + ", ".join(
