@@ -16,7 +16,7 @@ from model.laws.hertz_mindlin import hertz_contact_time
 
 RAYLEIGH_FRACTION = 0.3
 HERTZ_FRACTION = 0.05
-BOND_FRACTION = 0.1  # of 2/omega
+BOND_FRACTION = 0.15  # of 2/omega: omega dt = 0.3, a Verlet frequency error of 0.4 %
 
 
 def rayleigh_time(radius, density, shear_modulus, poisson):

@@ -1,0 +1,89 @@
+"""Benchmarks: ``make bench`` (python -m model.bench [--cases ...] [--threads 1,2]).
+
+Prints one JSON line per run: case, particles, bonds, threads, steps, wall_s,
+particle_steps_per_s, bond_steps_per_s (and case-specific fields).
+
+Cases
+- bonded_cylinder: the 14 x 37.5 mm specimen (r = 0.5 mm, solid fraction 0.59), every pair
+  within 1.05 x (r_i + r_j) bonded (bond radius 0.635 mm), compressed axially between two
+  platens; 2,000 steps timed after a warm-up.
+- loose_contacts: the same particles, unbonded, falling under gravity into a box.
+- compression_test: one full virtual compression test at the paper's resolution (wall time).
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _bonded_cylinder(bonded=True):
+    from model.engine.simulation import Simulation
+    from model.parameters import load_root_model
+    from model.scenarios.specimen import pack
+    root = load_root_model("astragalus_root_base")
+    p = pack()
+    sim = Simulation(root.material_table(), gravity=(0, 0, 0 if bonded else -9.81))
+    sim.add_particles(p.positions_m, p.radii_m, "astragalus", density_kg_m3=912.0 / p.solid_fraction)
+    if bonded:
+        sim.bond_touching(1.05, root.bond_parameters())
+        top = float((p.positions_m[:, 2] + p.radii_m).max())
+        sim.add_plane("lower_platen", (0, 0, 0), (0, 0, 1), "steel")
+        sim.add_plane("upper_platen", (0, 0, top), (0, 0, -1), "steel")
+        sim.set_wall_motion("upper_platen", velocity_m_s=(0, 0, -0.5))
+    else:
+        # a box a little wider than the cylinder, the particles start 5 mm above its floor
+        sim.pos[:, 2] += 5e-3
+        for k, ax in enumerate("xy"):
+            n = np.zeros(3)
+            n[k] = 1
+            sim.add_plane(f"{ax}0", -8e-3 * n, n, "steel")
+            sim.add_plane(f"{ax}1", 8e-3 * n, -n, "steel")
+        sim.add_plane("floor", (0, 0, 0), (0, 0, 1), "steel")
+    sim.set_time_step(None, impact_speed_m_s=1.0)
+    return sim
+
+
+def bench_case(case, threads, steps=2000, warmup=200):
+    import numba
+    numba.set_num_threads(threads)
+    if case == "compression_test":
+        from model.parameters import load_root_model
+        from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
+        t = time.time()
+        res = run_compression_test(load_root_model(), CompressionSettings())
+        wall = time.time() - t
+        return dict(case=case, particles=res.n_particles, bonds=res.n_bonds, threads=threads,
+                    steps=res.steps, wall_s=round(wall, 2),
+                    particle_steps_per_s=round(res.n_particles * res.steps / wall),
+                    bond_steps_per_s=round(res.n_bonds * res.steps / wall),
+                    F_R_N=round(res.F_R_N, 1), L_mm=round(res.L_mm, 3))
+    sim = _bonded_cylinder(bonded=(case == "bonded_cylinder"))
+    sim.run(warmup, chunk_steps=warmup)
+    t = time.time()
+    sim.run(steps, chunk_steps=steps)
+    wall = time.time() - t
+    n = int(sim.active.sum())
+    return dict(case=case, particles=n, bonds=sim.n_bonds, threads=threads, steps=steps,
+                wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
+                bond_steps_per_s=round(sim.n_bonds * steps / wall),
+                neighbour_rebuilds=sim.rebuilds, dt_s=sim.dt)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m model.bench")
+    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test")
+    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--steps", type=int, default=2000)
+    a = ap.parse_args(argv)
+    for case in a.cases.split(","):
+        ths = [2] if case == "compression_test" else [int(t) for t in a.threads.split(",")]
+        for th in ths:
+            print(json.dumps(bench_case(case, th, a.steps)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
