@@ -211,34 +211,58 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         gap = d - radius[i] - radius[j]
         li = radius[i] + 0.5 * gap
         lj = radius[j] + 0.5 * gap
+        # lever arms at the end of the step: they carry the new forces to the centres
         cix, ciy, ciz = -nx * li, -ny * li, -nz * li
         cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
-        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
-        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], cjx, cjy, cjz)
+        # The shear force and the moments are incremented in the mid-step frame, where the
+        # half-step velocities live: normal m = (n_old + n) / |n_old + n|; the stored vectors
+        # are carried old -> mid, incremented, then carried mid -> new. Incrementing in the
+        # end-of-step frame lags every increment by half the bond's rotation in the step: a
+        # circulatory (non-conservative) stiffness that pumps energy into the vibration of a
+        # spinning bonded pair (bending energy x1.8 in 0.1 s at 300 rad/s, default dt).
+        ox, oy, oz = bond_nrm[b, 0], bond_nrm[b, 1], bond_nrm[b, 2]
+        mx, my, mz = ox + nx, oy + ny, oz + nz
+        ml = math.sqrt(mx * mx + my * my + mz * mz)
+        if ml > 1e-12:
+            mx, my, mz = mx / ml, my / ml, mz / ml
+        else:
+            mx, my, mz = nx, ny, nz
+        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], -mx * li, -my * li, -mz * li)
+        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], mx * lj, my * lj, mz * lj)
         vx = vel[i, 0] + a1 - vel[j, 0] - b1
         vy = vel[i, 1] + a2 - vel[j, 1] - b2
         vz = vel[i, 2] + a3 - vel[j, 2] - b3
-        vn = vx * nx + vy * ny + vz * nz
-        tvx, tvy, tvz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+        vm = vx * mx + vy * my + vz * mz
+        tvx, tvy, tvz = vx - vm * mx, vy - vm * my, vz - vm * mz
         wx = omega[i, 0] - omega[j, 0]
         wy = omega[i, 1] - omega[j, 1]
         wz = omega[i, 2] - omega[j, 2]
-        wn = wx * nx + wy * ny + wz * nz
-        bwx, bwy, bwz = wx - wn * nx, wy - wn * ny, wz - wn * nz
-        spin = 0.5 * ((omega[i, 0] + omega[j, 0]) * nx + (omega[i, 1] + omega[j, 1]) * ny
-                      + (omega[i, 2] + omega[j, 2]) * nz) * dt
-        ox, oy, oz = bond_nrm[b, 0], bond_nrm[b, 1], bond_nrm[b, 2]
+        wn = wx * mx + wy * my + wz * mz
+        bwx, bwy, bwz = wx - wn * mx, wy - wn * my, wz - wn * mz
+        half_spin = 0.25 * ((omega[i, 0] + omega[j, 0]) * mx + (omega[i, 1] + omega[j, 1]) * my
+                            + (omega[i, 2] + omega[j, 2]) * mz) * dt
         fsx, fsy, fsz = rotate_to_frame(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
-                                        ox, oy, oz, nx, ny, nz, spin)
+                                        ox, oy, oz, mx, my, mz, half_spin)
         mbx, mby, mbz = rotate_to_frame(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
-                                        ox, oy, oz, nx, ny, nz, spin)
+                                        ox, oy, oz, mx, my, mz, half_spin)
         rb = bond_rb[b]
         area = math.pi * rb * rb
         polar = 0.5 * math.pi * rb ** 4
         inertia_b = 0.5 * polar
         kn = bond_kn[b]
         ks = bond_ks[b]
-        fn = bond_fn[b] - kn * area * vn * dt
+        # Normal increment: the exact change of the centre distance in this step. The drift
+        # moved the centres by vel * dt, so the old separation is d - (v_i - v_j) dt and
+        # d^2 - d_old^2 = 2 d.D - D.D with D = (v_i - v_j) dt. Projecting the relative
+        # velocity on the end-of-step normal (vn dt) instead is wrong at first order when
+        # the bond turns: a pair spinning at W creeps together by ~ d (W dt)^2 / 2 a step
+        # while its force stays that of the unstretched bond, and energy is not conserved.
+        Dx = (vel[i, 0] - vel[j, 0]) * dt
+        Dy = (vel[i, 1] - vel[j, 1]) * dt
+        Dz = (vel[i, 2] - vel[j, 2]) * dt
+        d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
+        stretch = (2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz)) / (d + d_old)
+        fn = bond_fn[b] - kn * area * stretch
         fsx -= ks * area * tvx * dt
         fsy -= ks * area * tvy * dt
         fsz -= ks * area * tvz * dt
@@ -246,6 +270,8 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         mbx -= kn * inertia_b * bwx * dt
         mby -= kn * inertia_b * bwy * dt
         mbz -= kn * inertia_b * bwz * dt
+        fsx, fsy, fsz = rotate_to_frame(fsx, fsy, fsz, mx, my, mz, nx, ny, nz, half_spin)
+        mbx, mby, mbz = rotate_to_frame(mbx, mby, mbz, mx, my, mz, nx, ny, nz, half_spin)
         sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
         bond_sigma[b] = sigma
         bond_tau[b] = tau
