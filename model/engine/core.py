@@ -116,7 +116,7 @@ def max_displacement_sq(pos, x_ref, active):
 
 
 @njit(cache=True, parallel=True)
-def pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
+def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                 pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                 Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track):
     npair = pair_i.shape[0]
@@ -151,12 +151,30 @@ def pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
         vx = vel[i, 0] + a1 - vel[j, 0] - b1
         vy = vel[i, 1] + a2 - vel[j, 1] - b2
         vz = vel[i, 2] + a3 - vel[j, 2] - b3
+        # Energy ledger: this step's force acts half before and half after the end of the
+        # step (two half kicks), so the power it dissipates is force x the end-of-step
+        # velocity, not the half-step one (a first-order error: +3 % of the energy lost in
+        # a default-dt impact). Estimated with last step's force (error O(dt^2)).
+        wei = omega[i, 0] + 0.5 * dt * torque[i, 0] / inertia[i]
+        wej = omega[i, 1] + 0.5 * dt * torque[i, 1] / inertia[i]
+        wek = omega[i, 2] + 0.5 * dt * torque[i, 2] / inertia[i]
+        wfi = omega[j, 0] + 0.5 * dt * torque[j, 0] / inertia[j]
+        wfj = omega[j, 1] + 0.5 * dt * torque[j, 1] / inertia[j]
+        wfk = omega[j, 2] + 0.5 * dt * torque[j, 2] / inertia[j]
+        a1, a2, a3 = _cross(wei, wej, wek, cix, ciy, ciz)
+        b1, b2, b3 = _cross(wfi, wfj, wfk, cjx, cjy, cjz)
+        hi = 0.5 * dt / mass[i]
+        hj = 0.5 * dt / mass[j]
+        ex = vel[i, 0] + hi * force[i, 0] + a1 - vel[j, 0] - hj * force[j, 0] - b1
+        ey = vel[i, 1] + hi * force[i, 1] + a2 - vel[j, 1] - hj * force[j, 1] - b2
+        ez = vel[i, 2] + hi * force[i, 2] + a3 - vel[j, 2] - hj * force[j, 2] - b3
         mi = mat[i]
         mj = mat[j]
         Rstar = ri * rj / rs
         mstar = mass[i] * mass[j] / (mass[i] + mass[j])
         fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
-            delta, nx, ny, nz, vx, vy, vz, pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
+            delta, nx, ny, nz, vx, vy, vz, ex, ey, ez,
+            pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
             Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt)
         pair_hist[p, 0] = hx
         pair_hist[p, 1] = hy
@@ -170,7 +188,8 @@ def pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
         wy = omega[i, 1] - omega[j, 1]
         wz = omega[i, 2] - omega[j, 2]
         wmag = math.sqrt(wx * wx + wy * wy + wz * wz)
-        cap = wmag / (dt * (1.0 / inertia[i] + ri / (rj * inertia[j]))) if dt > 0.0 else 1e300
+        # the torque is mu_r F_n r_i on i and (r_j / r_i) times it on j
+        cap = wmag / (dt * (1.0 / inertia[i] + rj / (ri * inertia[j]))) if dt > 0.0 else 1e300
         rx, ry, rz = rolling_torque(fn, mur_t[mi, mj], ri, wx, wy, wz, cap)
         sj = rj / ri
         pti[p, 0] = t1 + rx
@@ -180,8 +199,7 @@ def pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
         ptj[p, 1] = s2 - sj * ry
         ptj[p, 2] = s3 - sj * rz
         if track:
-            e_r = -(rx * omega[i, 0] + ry * omega[i, 1] + rz * omega[i, 2]
-                    - sj * (rx * omega[j, 0] + ry * omega[j, 1] + rz * omega[j, 2])) * dt
+            e_r = -(rx * wei + ry * wej + rz * wek - sj * (rx * wfi + ry * wfj + rz * wfk)) * dt
             pe[p, 0] = e_d
             pe[p, 1] = e_f
             pe[p, 2] = e_r
@@ -395,6 +413,12 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 mw = wall_mat[w]
                 mi = mat[i]
                 ox, oy, oz = wall_origin[w, 0], wall_origin[w, 1], wall_origin[w, 2]
+                # end-of-step velocities for the energy ledger (see pair_forces)
+                hv = 0.5 * dt / mass[i]
+                hw = 0.5 * dt / inertia[i]
+                wex = omega[i, 0] + hw * torque[i, 0]
+                wey = omega[i, 1] + hw * torque[i, 1]
+                wez = omega[i, 2] + hw * torque[i, 2]
                 for s in range(m):
                     delta = buf[s, 0]
                     nx, ny, nz = buf[s, 1], buf[s, 2], buf[s, 3]
@@ -409,12 +433,16 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                     vx = vel[i, 0] + a1 - uwx
                     vy = vel[i, 1] + a2 - uwy
                     vz = vel[i, 2] + a3 - uwz
+                    e1, e2, e3 = _cross(wex, wey, wez, cix, ciy, ciz)
+                    ex = vel[i, 0] + hv * force[i, 0] + e1 - uwx
+                    ey = vel[i, 1] + hv * force[i, 1] + e2 - uwy
+                    ez = vel[i, 2] + hv * force[i, 2] + e3 - uwz
                     if s == 0:
                         h0, h1, h2 = wall_hist[i, w, 0], wall_hist[i, w, 1], wall_hist[i, w, 2]
                     else:
                         h0, h1, h2 = 0.0, 0.0, 0.0
                     fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
-                        delta, nx, ny, nz, vx, vy, vz, h0, h1, h2, Estar_t[mi, mw],
+                        delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, h0, h1, h2, Estar_t[mi, mw],
                         Gstar_t[mi, mw], ri, mass[i], cdamp_t[mi, mw], mu_t[mi, mw], dt)
                     if s == 0:
                         wall_hist[i, w, 0] = hx
@@ -445,7 +473,8 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                     if track:
                         energy_ch[c, 0] += e_d
                         energy_ch[c, 1] += e_f
-                        energy_ch[c, 2] += -(rx * rwx + ry * rwy + rz * rwz) * dt
+                        energy_ch[c, 2] += -(rx * (wex - wall_omega[w, 0]) + ry * (wey - wall_omega[w, 1])
+                                             + rz * (wez - wall_omega[w, 2])) * dt
                         energy_ch[c, 5] += ((Fx * uwx + Fy * uwy + Fz * uwz)
                                             + rx * wall_omega[w, 0] + ry * wall_omega[w, 1]
                                             + rz * wall_omega[w, 2]) * dt
@@ -471,10 +500,15 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 dtx = -al * abs(tx) * np.sign(omega[i, 0])
                 dty = -al * abs(ty) * np.sign(omega[i, 1])
                 dtz = -al * abs(tz) * np.sign(omega[i, 2])
-                if track:
-                    energy_ch[c, 3] -= (dfx * vel[i, 0] + dfy * vel[i, 1] + dfz * vel[i, 2]
-                                        + dtx * omega[i, 0] + dty * omega[i, 1]
-                                        + dtz * omega[i, 2]) * dt
+                if track:  # power at the end-of-step velocity (see pair_forces)
+                    hv = 0.5 * dt / mass[i]
+                    hw = 0.5 * dt / inertia[i]
+                    energy_ch[c, 3] -= (dfx * (vel[i, 0] + hv * (fx + dfx))
+                                        + dfy * (vel[i, 1] + hv * (fy + dfy))
+                                        + dfz * (vel[i, 2] + hv * (fz + dfz))
+                                        + dtx * (omega[i, 0] + hw * (tx + dtx))
+                                        + dty * (omega[i, 1] + hw * (ty + dty))
+                                        + dtz * (omega[i, 2] + hw * (tz + dtz))) * dt
                 fx += dfx
                 fy += dfy
                 fz += dfz
@@ -569,7 +603,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             pe = np.zeros((npair, 3))
             x_ref[:, :] = pos
             rebuilds += 1
-        pair_forces(dt, pos, vel, omega, radius, mass, inertia, mat, active,
+        pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                     pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                     Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track)
         bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,

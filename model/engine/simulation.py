@@ -487,7 +487,8 @@ class Simulation:
         bf, bti, btj = (np.zeros((nb, 3)) for _ in range(3))
         be = np.zeros(nb)
         hist = self.pair_hist.copy()
-        core.pair_forces(0.0, self.pos, self.vel, self.omega, self.radius, self.mass,
+        core.pair_forces(0.0, self.pos, self.vel, self.omega, self.force, self.torque,
+                         self.radius, self.mass,
                          self.inertia, self.mat, self.active, self.pair_i, self.pair_j, hist,
                          pf, pti, ptj, pe, E, G, C, MU, MUR, False)
         bstate = [a.copy() for a in (self.bond_intact, self.bond_fn, self.bond_fs, self.bond_mn,

@@ -107,27 +107,44 @@ def damping_coefficient(e, mode="exact"):
 
 
 @njit(cache=True, inline="always")
-def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, hx, hy, hz,
+def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, hx, hy, hz,
                   Estar, Gstar, Rstar, mstar, cdamp, mu, dt):
     """One contact step. Returns (fn, ftx, fty, ftz, hx, hy, hz, e_damp, e_fric).
 
+    v: relative contact velocity at the half step (drives the law); e: the same at the end
+    of the step, used only for the energy dissipated (the step's force acts on both sides
+    of the end of the step, so its power is force x that velocity).
+
     fn: normal force magnitude on i along n (>= 0); ft: tangential force on i;
-    h: updated tangential displacement (history); e_damp, e_fric: energy dissipated in
-    this step by the dashpots and by sliding (J).
+    h: updated tangential displacement (history); e_damp: energy dissipated in this step
+    by the normal and tangential dashpots (J); e_fric: the rest of the tangential energy
+    balance, -F_t.v_t dt - d(1/2 S_t h^2): slip, and what S_t(delta) changes at fixed h (J).
     """
     sq = math.sqrt(Rstar * delta)
     Sn = 2.0 * Estar * sq
     St = 8.0 * Gstar * sq
     vn = vx * nx + vy * ny + vz * nz
     cn = cdamp * math.sqrt(Sn * mstar)
-    fn = 4.0 / 3.0 * Estar * sq * delta - cn * vn
-    e_damp = cn * vn * vn * dt
+    f_el = 4.0 / 3.0 * Estar * sq * delta
+    fn = f_el - cn * vn
     if fn < 0.0:
-        e_damp = 0.0
+        # the dashpot would pull: the force is clipped at zero, so the dashpot's share is
+        # -f_el: it dissipates the elastic energy released in this step, which does no work
+        # on the particles (it was counted as zero)
         fn = 0.0
+    en = ex * nx + ey * ny + ez * nz
+    e_damp = -(fn - f_el) * en * dt
+    tex = ex - en * nx
+    tey = ey - en * ny
+    tez = ez - en * nz
     tvx = vx - vn * nx
     tvy = vy - vn * ny
     tvz = vz - vn * nz
+    # elastic energy of the tangential spring at the end of the last step, 1/2 S_t h^2 with
+    # S_t at last step's overlap (the drift changed it by -vn dt)
+    delta_old = delta + vn * dt
+    u_old = 4.0 * Gstar * math.sqrt(Rstar * delta_old) * (hx * hx + hy * hy + hz * hz) \
+        if delta_old > 0.0 else 0.0
     # rotate the stored tangential displacement onto the current tangent plane
     hn = hx * nx + hy * ny + hz * nz
     old = math.sqrt(hx * hx + hy * hy + hz * hz)
@@ -149,12 +166,10 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, hx, hy, hz,
     fsz = -St * hz
     fs = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
     fmax = mu * fn
-    e_fric = 0.0
+    e_dash = 0.0
     if fs > fmax:
         # sliding: spring at the Coulomb limit, no tangential dashpot
         scale = fmax / fs if fs > 0.0 else 0.0
-        slip = (fs - fmax) / St if St > 0.0 else 0.0
-        e_fric = fmax * slip
         hx *= scale
         hy *= scale
         hz *= scale
@@ -171,7 +186,17 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, hx, hy, hz,
             ftx *= s2
             fty *= s2
             ftz *= s2
-        e_damp += -((ftx - fsx) * tvx + (fty - fsy) * tvy + (ftz - fsz) * tvz) * dt
+        e_dash = -((ftx - fsx) * tex + (fty - fsy) * tey + (ftz - fsz) * tez) * dt
+    # Tangential energy balance of the step: the relative motion did the work -F_t.v_t dt
+    # on the contact, the spring's energy changed from u_old to 1/2 S_t h^2; the rest is
+    # dissipated: by the dashpot (e_dash) and, counted as friction, by slip. The friction
+    # share also takes the energy that S_t(delta) gains or loses at fixed h as the overlap
+    # changes (the no-slip law is not a potential), e.g. a spring still loaded when the
+    # contact opens; counting slip alone as mu F_n (slip length) misses it.
+    u_new = 0.5 * St * (hx * hx + hy * hy + hz * hz)
+    e_t = -(ftx * tex + fty * tey + ftz * tez) * dt - (u_new - u_old)
+    e_damp += e_dash
+    e_fric = e_t - e_dash
     return fn, ftx, fty, ftz, hx, hy, hz, e_damp, e_fric
 
 
