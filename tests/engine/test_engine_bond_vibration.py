@@ -26,7 +26,11 @@ particle 1 at -x (n = e_x points from 1 to 0). With u_0 = -u_1 (centre of mass a
 
 Frequencies are measured from the zero crossings over >= 20 periods and compared within
 1 %; the engine's default (stable) time step is used, so the velocity Verlet dispersion
-(w_num ~ w (1 + (w dt)^2 / 24), below 0.4 % here) is part of the error.
+is part of that error. Velocity Verlet on a linear mode has exactly
+cos(w_num dt) = 1 - (w dt)^2 / 2, i.e. w_num = (2 / dt) asin(w dt / 2) ~ w (1 + (w dt)^2/24),
+and the incremental bond law is exactly linear here (F_{n+1} = F_n - k v_{n+1/2} dt =
+-k x_{n+1}), so the measured frequencies must also match that discrete value within 0.05 %:
+a check of the stiffnesses that does not depend on the time step.
 """
 import math
 
@@ -72,7 +76,7 @@ def test_axial_twist_bending_and_shear_frequencies():
                     twist=math.sqrt(KS * J / (0.5 * I)),
                     bending=math.sqrt(KN * IB / (0.5 * I)),
                     shear=math.sqrt(KS * A * (2.0 / m + L ** 2 / (2.0 * I))))
-    errors = {}
+    errors, errors_discrete = {}, {}
     for mode, w in expected.items():
         sim = bonded_pair()
         if mode == "axial":
@@ -91,10 +95,13 @@ def test_axial_twist_bending_and_shear_frequencies():
             signal = lambda s: s.pos[0, 2]
         w_sim = measure(sim, signal, 25, w)
         errors[mode] = w_sim / w - 1
+        w_verlet = 2.0 / sim.dt * math.asin(0.5 * w * sim.dt)
+        errors_discrete[mode] = w_sim / w_verlet - 1
         print(f"{mode}: w = {w_sim:.5e} vs {w:.5e} rad/s ({errors[mode]:+.3%}), "
-              f"w dt = {w * sim.dt:.3f}")
+              f"w dt = {w * sim.dt:.3f}, vs Verlet's discrete {errors_discrete[mode]:+.4%}")
     for mode, err in errors.items():
         assert abs(err) < TOL, (mode, err)
+        assert abs(errors_discrete[mode]) < 5e-4, (mode, errors_discrete[mode])
 
 
 def test_shear_mode_keeps_zero_angular_momentum_and_bending_free():
