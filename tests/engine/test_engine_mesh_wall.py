@@ -1,0 +1,83 @@
+"""A sphere on a rotating triangle-mesh disk is carried round; the wall records the loads.
+
+A flat disk mesh (a fan of 48 triangles, radius 20 mm) in the plane z = 0 turns about z at
+Omega = 2 pi rad/s. A sphere set down at rest at R0 = 10 mm under gravity is dragged by
+friction until it moves with the disk. Co-rotation is a steady state only if the contact
+can supply the centripetal force m Omega^2 R0 by friction (mu g >= Omega^2 R0) and can
+balance the torque this force has about the sphere's centre, r m Omega^2 R0, by rolling
+resistance (mu_r m g r >= r m Omega^2 R0, i.e. mu_r g >= Omega^2 R0); otherwise a free
+sphere on a turntable rolls on circles of its own. Here Omega^2 R0 = 0.39 m/s^2,
+mu g = 4.9 and mu_r g = 2.9 m/s^2. Then, after the transient:
+
+* the sphere's velocity is Omega x r (2 %), and it stays at R0;
+* the force on the wall is the weight, -m g e_z (1 %), plus the outward reaction of the
+  centripetal force, m Omega^2 r (5 %);
+* the wall's torque about its origin is (contact point) x (force on the wall) (1 %; the
+  reaction of the rolling torque is 0.2 % of it);
+* the angular impulse the wall received about z equals minus the angular momentum the
+  sphere gained, -(m (r x v)_z + I omega_z) (2 %).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from conftest import (R, ROOT_E, ROOT_NU, STEEL_E, STEEL_NU, Recorder, e_star, make_materials,
+                      sphere_mass)
+from model.engine.simulation import Simulation
+from model.geometry import disk
+
+G = 9.81
+OMEGA = 2 * math.pi
+R0 = 10e-3
+
+
+def test_sphere_is_carried_round_by_a_rotating_mesh_disk():
+    mu, mu_r = 0.5, 0.3
+    assert mu * G > OMEGA ** 2 * R0 and mu_r * G > OMEGA ** 2 * R0
+    sim = Simulation(make_materials(pw=(0.45, mu, mu_r)), gravity=(0, 0, -G))
+    sim.add_mesh("turntable", disk(0.02, 48), "steel", origin=(0, 0, 0))
+    sim.set_wall_motion("turntable", angular_velocity_rad_s=(0, 0, OMEGA))
+    m = sphere_mass()
+    I = 0.4 * m * R ** 2
+    d0 = (3 * m * G / (4 * e_star(ROOT_E, ROOT_NU, STEEL_E, STEEL_NU) * math.sqrt(R))) ** (2 / 3)
+    start = np.array([R0 * math.cos(0.1), R0 * math.sin(0.1), R - d0])  # inside a triangle
+    sim.add_particles(start[None], R, "root")
+    sim.set_time_step()
+
+    def sample(s):
+        p, v = s.pos[0], s.vel[0]
+        F = s.wall_force("turntable")
+        T = s.wall_torque("turntable")
+        c = np.array([p[0], p[1], 0.0])  # contact point on the disk
+        return np.concatenate([p, v, F, T, np.cross(c, F), s.wall_angular_impulse("turntable"),
+                               s.omega[0]])
+
+    rec = Recorder(sample)
+    sim.run(int(0.1 / sim.dt), chunk_steps=200, callback=rec)
+    t, x = rec.arrays()
+    p, v, F, T, cF, H, w = (x[:, 3 * k:3 * k + 3] for k in range(7))
+    late = t > 0.05
+    carried = np.cross([0, 0, OMEGA], p)
+    err_v = np.linalg.norm(v - carried, axis=1) / np.linalg.norm(carried, axis=1)
+    rho = np.hypot(p[:, 0], p[:, 1])
+    Fz = F[late, 2].mean()
+    e_r = p[:, :2] / rho[:, None]
+    F_rad = np.sum(F[late, :2] * e_r[late], axis=1).mean()
+    err_T = np.linalg.norm(T[late] - cF[late], axis=1).max() / np.linalg.norm(cF[late], axis=1).min()
+    Lz = m * np.cross(p[-1], v[-1])[2] + I * w[-1, 2]
+    print(f"max |v - Omega x r| / |Omega x r| after 0.05 s: {err_v[late].max():.2e}; radius "
+          f"{rho[-1] * 1e3:.4f} mm; F_z {Fz:.5e} vs -m g {-m * G:.5e} ({Fz / (-m * G) - 1:+.3%}); "
+          f"F_radial {F_rad:.4e} vs m W^2 r {m * OMEGA ** 2 * rho[-1]:.4e} "
+          f"({F_rad / (m * OMEGA ** 2 * rho[-1]) - 1:+.2%}); torque vs c x F {err_T:.1e}; "
+          f"angular impulse z {H[-1, 2]:.5e} vs -L_z {-Lz:.5e} ({H[-1, 2] / -Lz - 1:+.3%})")
+    print("transient |v - Omega x r| / |Omega x r| at t =", [f"{tt:.3f}: {ee:.1e}" for tt, ee in zip(t[::60], err_v[::60])])
+    assert err_v[late].max() < 0.02
+    assert rho[-1] == pytest.approx(R0, rel=0.01)
+    assert Fz == pytest.approx(-m * G, rel=0.01)
+    assert F_rad == pytest.approx(m * OMEGA ** 2 * rho[-1], rel=0.05)
+    assert err_T < 0.01
+    assert H[-1, 2] == pytest.approx(-Lz, rel=0.02)
+    # the wall is the only thing that turns the sphere: wall impulse = -sphere momentum
+    assert np.allclose(sim.wall_impulse("turntable")[:2], -m * v[-1, :2], rtol=0.02,
+                       atol=0.02 * m * np.linalg.norm(v[-1]))
