@@ -635,7 +635,10 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                     s += energy_ch[c, k]
                 energy[k] += s
         done += 1
-        if check_every > 0 and (step + 1) % check_every == 0:
+        # health check every check_every steps and at the end of every call: a chunk
+        # shorter than check_every (or its tail) was never checked, so a blown-up state
+        # could pass as the next chunk's "last good" snapshot
+        if check_every > 0 and ((step + 1) % check_every == 0 or step + 1 == nsteps):
             ke, finite = kinetic_check(vel, omega, mass, inertia, active, pos)
             if not finite:
                 status = STATUS_NONFINITE

@@ -9,10 +9,21 @@ particle gather its pair forces without write conflicts (deterministic for any t
 
 All functions are numba kernels: they are called from the time-step loop.
 """
+import math
+
 import numpy as np
 from numba import njit, prange
 
 MAX_CELLS = 4_000_000
+
+
+@njit(cache=True, inline="always")
+def _usable(pos, active, i):
+    """Active and at a finite position. A particle at NaN/inf (a blown-up run) is left out
+    of the search: binning it would index outside the grid (memory corruption); the run's
+    health check reports it."""
+    return active[i] != 0 and math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) \
+        and math.isfinite(pos[i, 2])
 
 
 @njit(cache=True)
@@ -22,7 +33,7 @@ def _grid_geometry(pos, radius, active, skin):
     hi = np.full(3, -np.inf)
     rmax = 0.0
     for i in range(n):
-        if active[i] == 0:
+        if not _usable(pos, active, i):
             continue
         for k in range(3):
             if pos[i, k] < lo[k]:
@@ -36,14 +47,15 @@ def _grid_geometry(pos, radius, active, skin):
     if lo[0] > hi[0]:  # no active particle
         lo[:] = 0.0
         return lo, cell, dims
-    while True:
-        total = 1
+    while True:  # in floating point: a huge (finite) extent must not overflow an int
+        total = 1.0
         for k in range(3):
-            dims[k] = max(1, int((hi[k] - lo[k]) / cell) + 1)
-            total *= dims[k]
+            total *= math.floor((hi[k] - lo[k]) / cell) + 1.0
         if total <= MAX_CELLS:
             break
         cell *= 1.25
+    for k in range(3):
+        dims[k] = max(1, int((hi[k] - lo[k]) / cell) + 1)
     return lo, cell, dims
 
 
@@ -54,7 +66,7 @@ def _bin_particles(pos, active, lo, cell, dims):
     cell_of = np.empty(n, dtype=np.int64)
     counts = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
-        if active[i] == 0:
+        if not _usable(pos, active, i):
             cell_of[i] = -1
             continue
         cx = min(dims[0] - 1, int((pos[i, 0] - lo[0]) / cell))
@@ -119,7 +131,7 @@ def build_pairs(pos, radius, active, skin):
     counts = np.zeros(n + 1, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int32)
     for i in prange(n):
-        if active[i] != 0:
+        if _usable(pos, active, i):
             counts[i + 1] = _scan_neighbours(i, pos, radius, skin, lo, cell, dims,
                                              cell_start, order, dummy, False)
     for i in range(n):
