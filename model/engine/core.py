@@ -29,6 +29,7 @@ MAX_WALL_CONTACTS = 4
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_RUNAWAY = 2
+STATUS_TOO_FAST = 3
 
 
 @njit(cache=True, inline="always")
@@ -533,11 +534,13 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
 
 
 @njit(cache=True, parallel=True)
-def kinetic_check(vel, omega, mass, inertia, active, pos):
-    """(kinetic energy J, all finite?) over active particles, in fixed chunks."""
+def kinetic_check(vel, omega, mass, inertia, active, pos, radius, dt):
+    """(kinetic energy J, all finite?, largest step displacement / radius) over active
+    particles, in fixed chunks."""
     n = vel.shape[0]
     ke = np.zeros(N_CHUNKS)
     bad = np.zeros(N_CHUNKS)
+    fast = np.zeros(N_CHUNKS)
     for c in prange(N_CHUNKS):
         a = c * n // N_CHUNKS
         b = (c + 1) * n // N_CHUNKS
@@ -551,8 +554,11 @@ def kinetic_check(vel, omega, mass, inertia, active, pos):
                     and math.isfinite(pos[i, 2])):
                 bad[c] = 1.0
             s += e
+            q = (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) * (dt / radius[i]) ** 2
+            if q > fast[c]:
+                fast[c] = q
         ke[c] = s
-    return ke.sum(), bad.sum() == 0.0
+    return ke.sum(), bad.sum() == 0.0, math.sqrt(fast.max())
 
 
 @njit(cache=True)
@@ -639,12 +645,19 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
         # shorter than check_every (or its tail) was never checked, so a blown-up state
         # could pass as the next chunk's "last good" snapshot
         if check_every > 0 and ((step + 1) % check_every == 0 or step + 1 == nsteps):
-            ke, finite = kinetic_check(vel, omega, mass, inertia, active, pos)
+            ke, finite, step_over_r = kinetic_check(vel, omega, mass, inertia, active, pos,
+                                                    radius, dt)
             if not finite:
                 status = STATUS_NONFINITE
                 break
             if ke > ke_limit:
                 status = STATUS_RUNAWAY
+                break
+            # a particle that moves more than its radius in one step has jumped past any
+            # contact it could have had: the integration has blown up (with finite
+            # numbers: an exploding run could otherwise reach 1e120 m unnoticed)
+            if step_over_r > 1.0:
+                status = STATUS_TOO_FAST
                 break
     return status, done, rebuilds, time, pair_start, pair_j, pair_i, pair_hist, rev_start, rev_pair
 

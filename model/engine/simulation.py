@@ -569,8 +569,10 @@ class Simulation:
                 if bar is not None:
                     bar.update(done)
                 if status != core.STATUS_OK:
-                    what = "non-finite positions or velocities" if status == core.STATUS_NONFINITE \
-                        else f"kinetic energy above the limit {ke_limit:.3g} J"
+                    what = {core.STATUS_NONFINITE: "non-finite positions or velocities",
+                            core.STATUS_TOO_FAST: "a particle moved more than its radius in "
+                                                  "one step",
+                            }.get(status, f"kinetic energy above the limit {ke_limit:.3g} J")
                     bad_step = self.step
                     self._restore(snap)
                     raise SimulationUnstable(
