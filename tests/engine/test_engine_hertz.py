@@ -23,6 +23,7 @@ from scipy.special import beta
 from conftest import (R, ROOT_E, ROOT_NU, STEEL_E, STEEL_NU, e_star, make_materials,
                       sphere_mass, crossing_times)
 from model.engine.simulation import Simulation
+from model.geometry import plate
 from model.laws.hertz_mindlin import hertz_contact_time, hertz_peak_overlap
 
 TOL = 0.02  # 2 % on peak overlap, contact time and restitution
@@ -34,10 +35,16 @@ def hertz_theory(Es, Rs, ms, v0):
     return d_max, t_c
 
 
-def wall_impact(mt, v0, dt_fraction=None):
+def wall_impact(mt, v0, dt_fraction=None, wall="plane"):
+    """wall: 'plane'; 'mesh' (a 2-triangle plate, hit inside a triangle); 'mesh_edge' (hit
+    on the shared diagonal: the two triangles' contacts must count once)."""
     sim = Simulation(mt, gravity=(0, 0, 0))
-    sim.add_particles([[0.0, 0.0, R]], R, "root", velocities=[[0.0, 0.0, -v0]])
-    sim.add_plane("floor", (0, 0, 0), (0, 0, 1), "steel")
+    x0 = (1.3e-3, -0.7e-3) if wall == "mesh" else (0.0, 0.0)
+    sim.add_particles([[x0[0], x0[1], R]], R, "root", velocities=[[0.0, 0.0, -v0]])
+    if wall == "plane":
+        sim.add_plane("floor", (0, 0, 0), (0, 0, 1), "steel")
+    else:
+        sim.add_mesh("floor", plate(0.01, 0.01), "steel")
     dt = sim.set_time_step(impact_speed_m_s=v0)
     if dt_fraction is not None:
         sim.set_time_step(dt * dt_fraction)
@@ -75,13 +82,14 @@ def test_theory_helpers_agree_with_the_derivation():
     assert hertz_contact_time(Es, Rs, ms, v0) == pytest.approx(t_c, rel=1e-5)
 
 
-@pytest.mark.parametrize("case", ["wall", "pair"])
+@pytest.mark.parametrize("case", ["wall", "pair", "mesh", "mesh_edge"])
 def test_undamped_impact_peak_overlap_and_contact_time(case):
     mt = make_materials(pp=(1.0, 0.0, 0.0), pw=(1.0, 0.0, 0.0))
     v0 = 1.0
     m = sphere_mass()
-    if case == "wall":
-        sim, overlap, vrel = wall_impact(mt, v0, dt_fraction=0.25)
+    if case in ("wall", "mesh", "mesh_edge"):
+        sim, overlap, vrel = wall_impact(mt, v0, dt_fraction=0.25,
+                                         wall="plane" if case == "wall" else case)
         Es, Rs, ms = e_star(ROOT_E, ROOT_NU, STEEL_E, STEEL_NU), R, m
     else:
         sim, overlap, vrel = pair_impact(mt, v0, dt_fraction=0.25)
