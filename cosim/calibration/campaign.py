@@ -1,0 +1,803 @@
+"""The calibration campaign of the root's bond model with our engine (the study's procedure).
+
+    python -m cosim.calibration.campaign --targets F_R=1451.8,L=4.43 --out runs/calibration
+
+runs, without a person in the loop:
+
+1. **Plackett-Burman screening** (12 runs) of the five bond parameters A-E at the two levels of
+   ``levels.json`` (derived from the tissue's physics, see :func:`physics_levels`), packing
+   seed ``seed``; effects and t-tests against the 6 dummy columns for F_R and L.
+2. Factors with p > alpha (0.05) for both responses are fixed at their centre. At least 3
+   factors go on (a Box-Behnken design needs 3; the most significant are kept), at most
+   ``max_bbd_factors`` (4, as in the study). **Steepest ascent** on these from the design
+   centre along the Gauss-Newton direction of the two PB first-order models: the smallest
+   coded move that brings both predicted responses onto their targets,
+   ``dx = pinv(J) r`` with ``J_ij = b_ij / T_i`` (coded coefficients over the targets) and
+   ``r_i = (T_i - y0_i) / T_i``; the step is ``dx / steps_to_target``, so the linear models
+   reach the targets after ``steps_to_target`` (4) steps. The path is built with
+   :func:`cosim.calibration.designs.steepest_ascent_path`. Steps run in order (batches of
+   as many runs as the executor has slots); the combined error
+   ``e = sqrt(((F_R - F*)/F*)^2 + ((L - L*)/L*)^2)`` decides: the ascent stops at the first
+   step whose error is above the best one so far (the error "turns up"), and the best step is
+   the centre of
+3. a **Box-Behnken design** with ``centre_points`` (5) centre replicates on packing seeds
+   ``seed, seed+1, ...`` (pure error = specimen-to-specimen scatter); the edge runs cycle
+   through the same seeds, so the residual holds the same scatter (a valid lack-of-fit test)
+   and the seeds of the centre points are not mistaken for curvature (``--bbd-seeds common``
+   puts every edge run on ``seed`` instead). Half-range
+   of each factor: one ascent step, at least ``bbd_min_half_range`` (0.25) of its PB
+   half-range. Full quadratic models of F_R and L with ANOVA and lack of fit.
+4. **Desirability optimum** (target goals for both responses, limits symmetric around the
+   target) inside the Box-Behnken box; of the solutions with the best desirability, the one
+   nearest the design centre (the best-supported prediction). **Verification**: the optimum on
+   ``verify_seeds`` (3) fresh packing seeds (after the centre-point seeds); mean, spread and
+   errors. If a mean misses its target by more than ``tol`` (0.5 %), up to ``refine`` (2)
+   bias-corrected rounds: the targets of the optimisation are shifted by the verified bias
+   (mean - prediction) and the new optimum is verified on the same seeds. The round with the
+   smallest combined error of the means is the result.
+5. The calibrated root model (the base model with the calibrated bond) is written with its
+   provenance (targets, specimen, design tables, fits, verification, git hash, date) to
+   ``model/parameters/astragalus_root_calibrated.json``, the loader's default - only for a
+   campaign at the paper's specimen and resolution with the real engine; other campaigns
+   write it to the output folder unless ``--write-params`` says otherwise.
+
+Every run goes through one executor (:mod:`cosim.calibration.executor`) and its result is
+stored under the key of its full inputs as soon as it finishes. Each stage decides its next
+runs only from stored results, so an interrupted campaign resumes by running the same
+command again, and the report (``OUT/report.md``, :mod:`cosim.calibration.report`) is the
+same byte for byte (apart from its provenance block).
+
+Targets are given for the study's 14 x 37.5 mm segment; for a smaller specimen (``--preset
+quick``/``tiny``) they are scaled to the same stress (F by the cross-section) and strain (L by
+the length) unless ``--no-scale-targets``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cosim.calibration.analysis import fit_response_surface, plackett_burman_analysis
+from cosim.calibration.designs import Factor, box_behnken, plackett_burman, steepest_ascent_path
+from cosim.calibration.desirability import Goal, optimise_desirability
+from cosim.calibration.executor import (SYNTHETIC_VERSION, RunStore, make_executor, model_code_tag,
+                                        normalise, run_key)
+
+REPO = Path(__file__).resolve().parents[2]
+LEVELS_FILE = Path(__file__).resolve().with_name("levels.json")
+DEFAULT_PARAMS = REPO / "model" / "parameters" / "astragalus_root_calibrated.json"
+MEASURED = {"F_R": 1451.8, "L": 4.43}
+REFERENCE_SPECIMEN = {"diameter_m": 14e-3, "length_m": 37.5e-3}
+RESPONSES = ("F_R", "L")
+UNITS = {"F_R": "N", "L": "mm"}
+FACTORS = ("A", "B", "C", "D", "E")
+PRESETS = {
+    "paper": dict(diameter_m=14e-3, length_m=37.5e-3, particle_radius_m=0.5e-3),  # 6505 spheres
+    "quick": dict(diameter_m=7e-3, length_m=15e-3, particle_radius_m=0.5e-3),     # ~650 spheres
+    "tiny": dict(diameter_m=5e-3, length_m=10e-3, particle_radius_m=0.5e-3),      # ~220 spheres
+}
+
+
+class CampaignError(RuntimeError):
+    """The campaign cannot go on (a failed run, an impossible design ...)."""
+
+
+# --------------------------------------------------------------------------------------
+# levels
+# --------------------------------------------------------------------------------------
+def _sig(x, digits):
+    return float(f"{x:.{digits}g}")
+
+
+def physics_levels(reference: dict) -> dict:
+    """PB levels {factor: (low, high)} (E in mm) from the physics inputs of ``levels.json``.
+
+    * A: S_n = E_t / l, l = 2r, E_t in ``tissue_modulus_range_Pa``;
+    * B: S_s = ratio x centre S_n, ratio in ``shear_to_normal_stiffness_range``;
+    * E: R_B = lambda r, lambda in ``bond_radius_ratio_range``;
+    * C: bracket x s*, s* = sigma_f / a_b, sigma_f = F_R / (pi D^2/4), bonded area fraction
+      a_b = (3/8) phi Z lambda_c^2 at the centre lambda_c;
+    * D: C's levels x ``shear_to_normal_strength_ratio``.
+    """
+    r = reference["particle_radius_m"]
+    n = int(reference.get("significant_digits", 2))
+    l_bond = 2.0 * r
+    e_lo, e_hi = reference["tissue_modulus_range_Pa"]
+    a = (e_lo / l_bond, e_hi / l_bond)
+    k_lo, k_hi = reference["shear_to_normal_stiffness_range"]
+    sn_c = 0.5 * (a[0] + a[1])
+    b = (k_lo * sn_c, k_hi * sn_c)
+    lam_lo, lam_hi = reference["bond_radius_ratio_range"]
+    e = (lam_lo * r * 1e3, lam_hi * r * 1e3)
+    lam_c = 0.5 * (lam_lo + lam_hi)
+    sigma_f = reference["measured_F_R_N"] / (math.pi * reference["specimen_diameter_m"] ** 2 / 4)
+    a_b = 3.0 / 8.0 * reference["solid_fraction"] * reference["bonds_per_sphere"] * lam_c ** 2
+    s_star = sigma_f / a_b
+    f_lo, f_hi = reference["strength_bracket"]
+    c = (f_lo * s_star, f_hi * s_star)
+    q = reference["shear_to_normal_strength_ratio"]
+    d = (c[0] * q, c[1] * q)
+    return {k: (_sig(v[0], n), _sig(v[1], n)) for k, v in zip(FACTORS, (a, b, c, d, e))}
+
+
+def load_levels(path=None) -> dict:
+    lv = json.loads(Path(path or LEVELS_FILE).read_text())
+    for f in FACTORS:
+        if f not in lv["factors"]:
+            raise CampaignError(f"levels file {path}: factor {f} missing")
+        lo, hi = lv["factors"][f]["low"], lv["factors"][f]["high"]
+        if not lo < hi:
+            raise CampaignError(f"levels file: factor {f} low {lo} must be below high {hi}")
+    return lv
+
+
+# --------------------------------------------------------------------------------------
+# configuration
+# --------------------------------------------------------------------------------------
+@dataclass
+class CampaignConfig:
+    out: str = "runs/calibration"
+    targets: dict = field(default_factory=lambda: dict(MEASURED))
+    reference_specimen: dict = field(default_factory=lambda: dict(REFERENCE_SPECIMEN))
+    scale_targets: bool = True
+    preset: str = "paper"
+    diameter_m: float = 14e-3
+    length_m: float = 37.5e-3
+    particle_radius_m: float = 0.5e-3
+    speed_m_s: float = 1.0
+    seed: int = 0
+    runner: str = "compression"       # compression | synthetic
+    base_model: str = "astragalus_root_base"
+    levels_file: str = str(LEVELS_FILE)
+    alpha: float = 0.05
+    pb_runs: int = 12
+    min_bbd_factors: int = 3
+    max_bbd_factors: int = 4
+    steps_to_target: int = 4
+    max_ascent_steps: int = 12
+    ascent_patience: int = 1
+    ascent_batch: int = 0             # 0: the executor's slots (does not change the result)
+    bbd_min_half_range: float = 0.25
+    bbd_seeds: str = "cycle"          # cycle | common (edge runs all on ``seed``)
+    centre_points: int = 5
+    verify_seeds: int = 3
+    refine: int = 2
+    tol_percent: dict = field(default_factory=lambda: {"F_R": 0.5, "L": 0.5})
+    accept_percent: dict = field(default_factory=lambda: {"F_R": 1.0, "L": 1.6})
+    opt_starts: int = 30
+    stop_drop_ratio: float = 0.6
+    min_post_peak_strain: float = 0.02
+    write_params: str | None = None   # None: default rule (see module doc); "" : do not write
+    figures: bool = True
+
+    def sim_targets(self) -> dict:
+        """Targets for the simulated specimen (scaled to equal stress and strain)."""
+        t = dict(self.targets)
+        if self.scale_targets:
+            ref = self.reference_specimen
+            t["F_R"] = t["F_R"] * (self.diameter_m / ref["diameter_m"]) ** 2
+            t["L"] = t["L"] * (self.length_m / ref["length_m"])
+        return t
+
+    def is_paper_resolution(self) -> bool:
+        p = PRESETS["paper"]
+        return (self.runner == "compression" and all(
+            math.isclose(getattr(self, k), v, rel_tol=1e-9) for k, v in p.items()))
+
+    def params_path(self) -> Path | None:
+        if self.write_params == "":
+            return None
+        if self.write_params:
+            return Path(self.write_params)
+        return DEFAULT_PARAMS if self.is_paper_resolution() else Path(self.out) / "astragalus_root_calibrated.json"
+
+
+def combined_error(F, L, targets) -> float:
+    return float(math.hypot((F - targets["F_R"]) / targets["F_R"], (L - targets["L"]) / targets["L"]))
+
+
+def _git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def git_state() -> dict:
+    head = _git("rev-parse", "HEAD")
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no"))
+    return {"commit": head or "unknown", "dirty": dirty}
+
+
+# --------------------------------------------------------------------------------------
+# campaign
+# --------------------------------------------------------------------------------------
+class Campaign:
+    """The procedure. ``run()`` returns a result dict (tables, fits, decisions) that
+    :func:`cosim.calibration.report.write_report` turns into the report."""
+
+    def __init__(self, config: CampaignConfig, executor, store: RunStore | None = None, log=None):
+        self.cfg = config
+        self.ex = executor
+        self.store = store or RunStore(config.out)
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.levels = load_levels(config.levels_file)
+        from model.parameters import load_root_model
+        self.base = load_root_model(config.base_model)
+        self.targets = config.sim_targets()
+        self.code_tag = SYNTHETIC_VERSION if config.runner == "synthetic" else model_code_tag()
+        self.pb_factors = [Factor(f, lv["low"], lv["high"], lv["unit"])
+                           for f, lv in ((f, self.levels["factors"][f]) for f in FACTORS)]
+        self.limits = {f: tuple(self.levels["limits"][f]) for f in FACTORS}
+        self.used: dict[str, list[str]] = {}
+
+    # ---------------------------------------------------------------- inputs
+    def settings(self) -> dict:
+        from model.scenarios.uniaxial_compression import CompressionSettings
+        s = CompressionSettings(diameter_m=self.cfg.diameter_m, length_m=self.cfg.length_m,
+                                platen_speed_m_s=self.cfg.speed_m_s,
+                                particle_radius_m=self.cfg.particle_radius_m,
+                                stop_drop_ratio=self.cfg.stop_drop_ratio,
+                                min_post_peak_strain=self.cfg.min_post_peak_strain)
+        d = asdict(s)
+        for k in ("seed", "packing_file", "vtk_every_m", "progress"):
+            d.pop(k)
+        return d
+
+    def bond_si(self, natural: dict) -> dict:
+        """Bond parameters (SI keys) from natural factor values {A..E} (E in mm)."""
+        return {self.levels["factors"][f]["key"]: float(natural[f]) * float(self.levels["factors"][f]["to_si"])
+                for f in FACTORS}
+
+    def inputs(self, natural: dict, seed: int) -> dict:
+        b = self.base
+        model = {"materials": b.materials, "interactions": b.interactions, "specimen": b.specimen,
+                 "bond": self.bond_si(natural)}
+        return normalise({"runner": self.cfg.runner, "code": self.code_tag, "model": model,
+                          "settings": self.settings(), "seed": int(seed)})
+
+    def evaluate(self, rows: list[dict], seeds: list[int], stage: str, desc: str) -> list[dict]:
+        items = [self.inputs(r, s) for r, s in zip(rows, seeds)]
+        recs = self.ex.run(items, self.store, desc=desc)
+        self.used.setdefault(stage, [])
+        for r in recs:
+            if r["key"] not in self.used[stage]:
+                self.used[stage].append(r["key"])
+        return recs
+
+    @staticmethod
+    def _ok(rec) -> bool:
+        return rec.get("status") == "ok" and all(
+            isinstance(rec["result"].get(k), (int, float)) for k in RESPONSES)
+
+    def _require_ok(self, recs, stage):
+        bad = [r for r in recs if not self._ok(r)]
+        if bad:
+            first = bad[0]
+            raise CampaignError(
+                f"{len(bad)} run(s) of the {stage} failed; first: {first['key']} "
+                f"({(first.get('error') or 'no responses').splitlines()[0]}). The failure is stored in "
+                f"{self.store.path(first['key'])}; delete that file to retry the run.")
+
+    def _table(self, rows, recs, seeds, extra=None) -> pd.DataFrame:
+        df = pd.DataFrame(rows).reset_index(drop=True)
+        df["seed"] = seeds
+        for resp in RESPONSES:
+            df[resp] = [r["result"].get(resp) if self._ok(r) else np.nan for r in recs]
+        df["error"] = [combined_error(a, b, self.targets) if np.isfinite(a) and np.isfinite(b) else np.inf
+                       for a, b in zip(df["F_R"], df["L"])]
+        df["broken_fraction"] = [r["result"].get("broken_fraction", np.nan) if self._ok(r) else np.nan for r in recs]
+        df["quasi_static_warnings"] = [len(r["result"].get("warnings", [])) if self._ok(r) else 0 for r in recs]
+        df["key"] = [r["key"] for r in recs]
+        for k, v in (extra or {}).items():
+            df[k] = v
+        return df
+
+    # ---------------------------------------------------------------- stage 1
+    def screening(self) -> dict:
+        cfg = self.cfg
+        design = plackett_burman(self.pb_factors, n_runs=cfg.pb_runs)
+        nat = design.natural
+        rows = [dict(zip(FACTORS, (float(row[f]) for f in FACTORS))) for _, row in nat.iterrows()]
+        seeds = [cfg.seed] * len(rows)
+        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs")
+        recs = self.evaluate(rows, seeds, "screening", "1/4 Plackett-Burman")
+        self._require_ok(recs, "Plackett-Burman screening")
+        table = self._table(rows, recs, seeds)
+        table.insert(0, "run", np.arange(1, len(rows) + 1))
+        data = table.copy()
+        for d in design.dummies:
+            data[d] = design.coded[d].to_numpy()
+        analyses = {r: plackett_burman_analysis(data, list(FACTORS), r, dummies=design.dummies,
+                                                alpha=cfg.alpha, coding=self.pb_factors)
+                    for r in RESPONSES}
+        p = pd.DataFrame({r: analyses[r].effects.set_index("term")["p"] for r in RESPONSES})
+        p["min_p"] = p.min(axis=1)
+        significant = [f for f in FACTORS if p.loc[f, "min_p"] <= cfg.alpha]
+        order = sorted(FACTORS, key=lambda f: (p.loc[f, "min_p"], FACTORS.index(f)))
+        chosen = [f for f in order if f in significant][: cfg.max_bbd_factors]
+        notes = []
+        if len(significant) > cfg.max_bbd_factors:
+            notes.append(f"{len(significant)} factors are significant; the {cfg.max_bbd_factors} with the "
+                         f"smallest p-values go on ({', '.join(chosen)}), "
+                         f"{', '.join(f for f in significant if f not in chosen)} fixed at the centre")
+        if len(chosen) < cfg.min_bbd_factors:
+            extra = [f for f in order if f not in chosen][: cfg.min_bbd_factors - len(chosen)]
+            notes.append(f"only {len(chosen)} significant factor(s); a Box-Behnken design needs "
+                         f"{cfg.min_bbd_factors}, so the next most significant ({', '.join(extra)}) go on too")
+            chosen += extra
+        chosen = [f for f in FACTORS if f in chosen]
+        fixed = {f: self.pb_factors[FACTORS.index(f)].centre for f in FACTORS if f not in chosen}
+        return dict(design=design, table=table, analyses=analyses, p=p, significant=significant,
+                    chosen=chosen, fixed=fixed, notes=notes)
+
+    # ---------------------------------------------------------------- stage 2
+    def ascent(self, pb: dict) -> dict:
+        cfg = self.cfg
+        chosen, fixed = pb["chosen"], pb["fixed"]
+        facs = [self.pb_factors[FACTORS.index(f)] for f in chosen]
+        T = np.array([self.targets[r] for r in RESPONSES])
+        J = np.array([[pb["analyses"][r].fit.linear_coefficients()[f] for f in chosen] for r in RESPONSES])
+        y0 = np.array([float(pb["analyses"][r].fit.params[0]) for r in RESPONSES])
+        Jn = J / T[:, None]
+        resid = (T - y0) / T
+        dx = np.linalg.pinv(Jn) @ resid
+        if not np.any(np.abs(dx) > 1e-12):
+            raise CampaignError("the screening models give no direction towards the targets")
+        step = float(np.max(np.abs(dx))) / cfg.steps_to_target
+        path = steepest_ascent_path({f: float(v) for f, v in zip(chosen, dx)}, facs,
+                                    step_coded=step, steps=cfg.max_ascent_steps, fixed=fixed)
+        step_nat = dict(path.attrs["step_natural"])
+        batch = cfg.ascent_batch or max(1, getattr(self.ex, "slots", 1))
+        errors, recs_by_step, stop_reason = {}, {}, None
+        best = 0
+        s = 0
+        last = int(path["step"].max())
+        self.log(f"[2/4] steepest ascent on {', '.join(chosen)} (batches of {batch})")
+        outside = {}
+        for t in range(last + 1):
+            row = path.loc[path.step == t].iloc[0]
+            out = [f for f in FACTORS if not self.limits[f][0] <= float(row[f]) <= self.limits[f][1]]
+            if out:
+                outside[t] = out
+        end = min(list(outside) + [last + 1])  # the path ends before its first step out of limits
+        while stop_reason is None:
+            todo = []
+            for t in range(s, min(s + batch, end)):
+                row = path.loc[path.step == t].iloc[0]
+                todo.append((t, {f: float(row[f]) for f in FACTORS}))
+            if not todo:
+                stop_reason = (f"step {s} would leave the physical limits ({', '.join(outside[s])})"
+                               if s in outside else f"end of the path ({last} steps) without the error turning up")
+                break
+            recs = self.evaluate([n for _, n in todo], [cfg.seed] * len(todo), "ascent",
+                                 f"2/4 ascent steps {todo[0][0]}-{todo[-1][0]}")
+            for (t, _), rec in zip(todo, recs):
+                recs_by_step[t] = rec
+            # decide in step order, using only what the order up to each step shows
+            while s in recs_by_step:
+                rec = recs_by_step[s]
+                e = combined_error(rec["result"]["F_R"], rec["result"]["L"], self.targets) \
+                    if self._ok(rec) else math.inf
+                errors[s] = e
+                if e < errors[best]:
+                    best = s
+                elif s - best >= cfg.ascent_patience:
+                    stop_reason = (f"the error turned up at step {s} ({e:.4f} > {errors[best]:.4f} at step {best})"
+                                   if math.isfinite(e) else f"step {s} failed")
+                    break
+                s += 1
+        n_eval = max(errors) + 1
+        steps = list(range(n_eval))
+        rows = [{f: float(path.loc[path.step == t].iloc[0][f]) for f in FACTORS} for t in steps]
+        recs = [recs_by_step[t] for t in steps]
+        table = self._table(rows, recs, [cfg.seed] * len(steps))
+        table.insert(0, "step", steps)
+        for f in chosen:
+            table.insert(1 + chosen.index(f), f"{f}_coded", path.set_index("step").loc[steps, f"{f}_coded"].to_numpy())
+        pred = {}
+        for r, b, c in zip(RESPONSES, J, y0):
+            pred[r] = [float(c + b @ (t * dx / np.max(np.abs(dx)) * step)) for t in steps]
+        table["F_R_linear"] = pred["F_R"]
+        table["L_linear"] = pred["L"]
+        # the computed steps beyond the decision (batching) are not part of the result
+        self.used["ascent"] = [recs_by_step[t]["key"] for t in steps]
+        return dict(direction=dict(zip(chosen, dx.tolist())), J=J.tolist(), y0=y0.tolist(),
+                    step_coded=step, step_natural=step_nat, base=path.attrs["base"], path=path,
+                    table=table, best=best, best_row=rows[best], stop_reason=stop_reason,
+                    chosen=chosen, fixed=fixed)
+
+    # ---------------------------------------------------------------- stage 3
+    def surface(self, pb: dict, asc: dict) -> dict:
+        cfg = self.cfg
+        chosen = asc["chosen"]
+        centre = asc["best_row"]
+        facs, notes = [], []
+        for f in chosen:
+            pbf = self.pb_factors[FACTORS.index(f)]
+            h = max(abs(asc["step_natural"].get(f, 0.0)), cfg.bbd_min_half_range * pbf.half_range)
+            lo, hi = centre[f] - h, centre[f] + h
+            llo, lhi = self.limits[f]
+            if lo < llo:
+                lo, hi = llo, llo + 2 * h
+                notes.append(f"{f}: box shifted up to its physical limit {llo:g}")
+            if hi > lhi:
+                lo, hi = max(llo, lhi - 2 * h), lhi
+                notes.append(f"{f}: box shifted down to its physical limit {lhi:g}")
+            facs.append(Factor(f, _sig(lo, 10), _sig(hi, 10), pbf.unit))
+        design = box_behnken(facs, centre=cfg.centre_points)
+        coded = design.coded[chosen].to_numpy()
+        is_centre = np.all(np.abs(coded) < 1e-12, axis=1)
+        # centre replicates on seeds seed, seed+1, ...; edge runs cycle through the same seeds
+        # ("cycle", default: residual and pure error both hold the specimen scatter, and the
+        # curvature is not confounded with the seeds of the centre points) or all use ``seed``
+        seeds, k, e = [], 0, 0
+        for c in is_centre:
+            if c:
+                seeds.append(cfg.seed + k)
+                k += 1
+            else:
+                seeds.append(cfg.seed + (e % cfg.centre_points if cfg.bbd_seeds == "cycle" else 0))
+                e += 1
+        nat = design.natural
+        rows = []
+        for i in range(design.n_runs):
+            row = dict(asc["fixed"])
+            row.update({f: float(nat.iloc[i][f]) for f in chosen})
+            rows.append({f: row[f] for f in FACTORS})
+        self.log(f"[3/4] Box-Behnken design on {', '.join(chosen)}: {design.n_runs} runs "
+                 f"({int(is_centre.sum())} centre points on seeds {cfg.seed}-{cfg.seed + k - 1})")
+        recs = self.evaluate(rows, seeds, "surface", "3/4 Box-Behnken")
+        self._require_ok(recs, "Box-Behnken design")
+        table = self._table(rows, recs, seeds)
+        table.insert(0, "run", np.arange(1, len(rows) + 1))
+        for f in reversed(chosen):
+            table.insert(1, f"{f}_coded", design.coded[f].to_numpy())
+        fits = {r: fit_response_surface(table, facs, r, "quadratic") for r in RESPONSES}
+        centre_runs = table[is_centre]
+        scatter = {r: dict(mean=float(centre_runs[r].mean()), sd=float(centre_runs[r].std(ddof=1)),
+                           cv_percent=float(100 * centre_runs[r].std(ddof=1) / centre_runs[r].mean()))
+                   for r in RESPONSES} if len(centre_runs) > 1 else {}
+        return dict(design=design, factors=facs, table=table, fits=fits, is_centre=is_centre,
+                    scatter=scatter, notes=notes, chosen=chosen, fixed=asc["fixed"])
+
+    # ---------------------------------------------------------------- stage 4
+    def optimum(self, srf: dict, targets: dict) -> dict:
+        cfg = self.cfg
+        goals = []
+        for r in RESPONSES:
+            y = srf["table"][r].to_numpy()
+            t = targets[r]
+            w = max(0.05, float(np.max(np.abs(y - t))) / abs(t) * 1.05)
+            goals.append(Goal(r, "target", target=t, low=t * (1 - w), high=t * (1 + w)))
+        res = optimise_desirability(srf["fits"], goals, n_starts=cfg.opt_starts, seed=0, max_solutions=10)
+        dbest = res.best.desirability
+        facs = {f.name: f for f in srf["factors"]}
+        cands = [s for s in res.solutions if s.desirability >= dbest - 1e-6]
+
+        def dist(sol):
+            return float(np.sqrt(sum(float(facs[n].to_coded(v)) ** 2 for n, v in sol.factors.items())))
+
+        sol = min(cands, key=lambda s_: (round(dist(s_), 9), -s_.desirability))
+        natural = dict(srf["fixed"])
+        natural.update({k: _sig(v, 8) for k, v in sol.factors.items()})
+        natural = {f: natural[f] for f in FACTORS}
+        return dict(result=res, solution=sol, natural=natural, targets=dict(targets), goals=goals,
+                    coded_distance=dist(sol), n_equal=len(cands))
+
+    def verification(self, srf: dict) -> dict:
+        cfg = self.cfg
+        seeds = [cfg.seed + cfg.centre_points + i for i in range(cfg.verify_seeds)]
+        T = self.targets
+        rounds = []
+        aim = dict(T)
+        for j in range(cfg.refine + 1):
+            opt = self.optimum(srf, aim)
+            x = opt["natural"]
+            if rounds and all(math.isclose(x[f], rounds[-1]["natural"][f], rel_tol=1e-7) for f in FACTORS):
+                rounds[-1]["notes"].append("the corrected optimum did not move; refinement stopped")
+                break
+            self.log(f"[4/4] verification round {j + 1}: optimum "
+                     + ", ".join(f"{f} = {x[f]:.5g}" for f in FACTORS) + f" on seeds {seeds}")
+            recs = self.evaluate([x] * len(seeds), seeds, "verification", f"4/4 verification {j + 1}")
+            self._require_ok(recs, "verification")
+            table = self._table([x] * len(seeds), recs, seeds)
+            stats = {}
+            for r in RESPONSES:
+                v = table[r].to_numpy(dtype=float)
+                stats[r] = dict(mean=float(v.mean()), sd=float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+                                min=float(v.min()), max=float(v.max()),
+                                sem=float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0,
+                                error_percent=float(100 * (v.mean() - T[r]) / T[r]),
+                                predicted=float(opt["solution"].predicted[r]))
+                stats[r]["cv_percent"] = 100 * stats[r]["sd"] / stats[r]["mean"]
+            err = combined_error(stats["F_R"]["mean"], stats["L"]["mean"], T)
+            rounds.append(dict(round=j + 1, aim=dict(aim), natural=x, optimum=opt, table=table,
+                               stats=stats, error=err, keys=[r["key"] for r in recs], notes=[]))
+            if all(abs(stats[r]["error_percent"]) <= cfg.tol_percent[r] for r in RESPONSES):
+                break
+            # bias correction: aim the surface at T - (verified mean - prediction)
+            aim = {r: T[r] - (stats[r]["mean"] - stats[r]["predicted"]) for r in RESPONSES}
+        best = min(range(len(rounds)), key=lambda i: (round(rounds[i]["error"], 12), i))
+        final = rounds[best]
+        accept = {r: abs(final["stats"][r]["error_percent"]) <= cfg.accept_percent[r] for r in RESPONSES}
+        return dict(seeds=seeds, rounds=rounds, best=best, final=final, accepted=accept)
+
+    # ---------------------------------------------------------------- all
+    def run(self) -> dict:
+        t0 = time.time()
+        pb = self.screening()
+        asc = self.ascent(pb)
+        srf = self.surface(pb, asc)
+        ver = self.verification(srf)
+        used = list(dict.fromkeys(k for v in self.used.values() for k in v))
+        return dict(config=self.cfg, targets=self.targets, levels=self.levels, base=self.base,
+                    code_tag=self.code_tag, settings=self.settings(), pb=pb, ascent=asc, surface=srf,
+                    verification=ver, used=dict(self.used), n_runs=len(used),
+                    wall_time_s=time.time() - t0)
+
+
+# --------------------------------------------------------------------------------------
+# outputs
+# --------------------------------------------------------------------------------------
+def _records(df: pd.DataFrame) -> list:
+    return json.loads(df.drop(columns=[c for c in ("key",) if c in df]).to_json(orient="records", double_precision=15))
+
+
+def summary_dict(res: dict) -> dict:
+    """The deterministic, JSON-able summary of a campaign (campaign.json)."""
+    cfg = res["config"]
+    ver = res["verification"]
+    fin = ver["final"]
+    return {
+        "targets_reference": cfg.targets, "targets_simulated": res["targets"],
+        "specimen": {"diameter_m": cfg.diameter_m, "length_m": cfg.length_m,
+                     "particle_radius_m": cfg.particle_radius_m, "speed_m_s": cfg.speed_m_s},
+        "runner": cfg.runner, "code_tag": res["code_tag"], "base_model": cfg.base_model,
+        "levels": {f: [res["levels"]["factors"][f]["low"], res["levels"]["factors"][f]["high"]] for f in FACTORS},
+        "screening": {"runs": _records(res["pb"]["table"]),
+                      "p_values": json.loads(res["pb"]["p"].to_json(double_precision=15)),
+                      "significant": res["pb"]["significant"], "chosen": res["pb"]["chosen"],
+                      "fixed": res["pb"]["fixed"], "notes": res["pb"]["notes"],
+                      "analyses": {r: a.to_dict() for r, a in res["pb"]["analyses"].items()}},
+        "ascent": {"direction_coded": res["ascent"]["direction"], "step_coded": res["ascent"]["step_coded"],
+                   "step_natural": res["ascent"]["step_natural"], "steps": _records(res["ascent"]["table"]),
+                   "best_step": res["ascent"]["best"], "stop_reason": res["ascent"]["stop_reason"]},
+        "box_behnken": {"factors": {f.name: [f.low, f.high] for f in res["surface"]["factors"]},
+                        "runs": _records(res["surface"]["table"]),
+                        "fits": {r: f.to_dict() for r, f in res["surface"]["fits"].items()},
+                        "centre_scatter": res["surface"]["scatter"], "notes": res["surface"]["notes"]},
+        "verification": {"seeds": ver["seeds"], "rounds": [
+            {"round": r["round"], "aim": r["aim"], "natural": r["natural"], "stats": r["stats"],
+             "error": r["error"], "runs": _records(r["table"]),
+             "optimum": r["optimum"]["solution"].to_dict()} for r in ver["rounds"]],
+            "final_round": fin["round"], "accepted": ver["accepted"]},
+        "calibrated_bond": {k: v for k, v in _bond_of(res, fin["natural"]).items()},
+        "n_runs": res["n_runs"], "runs_per_stage": {k: len(v) for k, v in res["used"].items()},
+    }
+
+
+def _bond_of(res, natural):
+    lv = res["levels"]["factors"]
+    return {lv[f]["key"]: float(natural[f]) * float(lv[f]["to_si"]) for f in FACTORS}
+
+
+def write_parameters(res: dict, path, provenance: dict) -> Path:
+    """The calibrated root model (base model + calibrated bond) with its provenance."""
+    from model.parameters import save_root_model
+    cfg = res["config"]
+    fin = res["verification"]["final"]
+    bond = _bond_of(res, fin["natural"])
+    summ = summary_dict(res)
+    meta = dict(res["base"].meta)
+    meta.update({
+        "name": "astragalus_root_calibrated",
+        "description": ("Dried Astragalus root, bond model calibrated with our engine by the study's "
+                        "procedure (Plackett-Burman -> steepest ascent -> Box-Behnken -> desirability "
+                        "optimum -> verification) against the measured compression test."),
+        "calibrated_from": cfg.base_model,
+        "calibration": {
+            "command": provenance.get("command"), "git": provenance.get("git"),
+            "date_utc": provenance.get("date_utc"), "report": str(Path(cfg.out) / "report.md"),
+            "targets_measured": cfg.targets, "targets_simulated": res["targets"],
+            "specimen": summ["specimen"], "settings": res["settings"], "code_tag": res["code_tag"],
+            "verification_seeds": res["verification"]["seeds"],
+            "verification": {r: fin["stats"][r] for r in RESPONSES},
+            "accepted": res["verification"]["accepted"],
+            "levels": summ["levels"], "screening": summ["screening"]["runs"],
+            "screening_p_values": summ["screening"]["p_values"],
+            "fixed_after_screening": res["pb"]["fixed"], "ascent": summ["ascent"]["steps"],
+            "best_ascent_step": res["ascent"]["best"],
+            "box_behnken_factors": summ["box_behnken"]["factors"], "box_behnken": summ["box_behnken"]["runs"],
+            "optimum": fin["optimum"]["solution"].to_dict(), "n_runs": res["n_runs"],
+        },
+    })
+    model = replace(res["base"], name="astragalus_root_calibrated", bond=bond, meta=meta)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    save_root_model(model, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------------------
+def _parse_pairs(text: str, opt: str, names=RESPONSES) -> dict:
+    out = {}
+    for item in [s for s in text.split(",") if s.strip()]:
+        if "=" not in item:
+            raise argparse.ArgumentTypeError(f"{opt}: expected NAME=value[,NAME=value], got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip()
+        if k not in names:
+            raise argparse.ArgumentTypeError(f"{opt}: unknown name {k!r}; use {', '.join(names)}")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{opt}: {v!r} is not a number") from None
+    missing = [n for n in names if n not in out]
+    if missing:
+        raise argparse.ArgumentTypeError(f"{opt}: missing {', '.join(missing)}")
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m cosim.calibration.campaign",
+        description="Calibrate the root's bond model with our engine: Plackett-Burman screening -> "
+                    "steepest ascent -> Box-Behnken surface -> desirability optimum -> verification. "
+                    "Rerun the same command to resume an interrupted campaign.")
+    ap.add_argument("--targets", default="F_R=1451.8,L=4.43",
+                    help="measured F_R (N) and L (mm) of the 14 x 37.5 mm segment (default %(default)s)")
+    ap.add_argument("--out", default="runs/calibration", help="output folder: run store, report (default %(default)s)")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                    help="specimen and resolution: paper 14 x 37.5 mm (6505 spheres), quick 7 x 15 mm "
+                         "(~650), tiny 5 x 10 mm (~220); all r = 0.5 mm (default paper)")
+    ap.add_argument("--diameter", type=float, help="specimen diameter, m (overrides the preset)")
+    ap.add_argument("--length", type=float, help="specimen length, m (overrides the preset)")
+    ap.add_argument("--radius", "--resolution", type=float, dest="radius",
+                    help="particle radius, m (overrides the preset)")
+    ap.add_argument("--speed", type=float, default=1.0, help="platen speed, m/s (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=0, help="first packing seed (default %(default)s)")
+    ap.add_argument("--no-scale-targets", action="store_true",
+                    help="use the targets as given for a specimen other than 14 x 37.5 mm")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="local worker processes (default: the number of cores; 1: in this process)")
+    ap.add_argument("--threads", type=int, default=1, help="numba threads per worker (default %(default)s)")
+    ap.add_argument("--scheduler", help="dask.distributed scheduler address (tcp://host:8786); "
+                                        "default: a local process pool")
+    ap.add_argument("--write-params", help="where to write the calibrated root model (default: "
+                                           "model/parameters/astragalus_root_calibrated.json for the paper "
+                                           "preset with the real engine, else OUT/astragalus_root_calibrated.json)")
+    ap.add_argument("--no-write-params", action="store_true", help="do not write a parameter file")
+    ap.add_argument("--base-model", default="astragalus_root_base",
+                    help="root model whose materials/contacts are kept (default %(default)s)")
+    ap.add_argument("--levels", default=str(LEVELS_FILE), help="PB levels file (default: cosim/calibration/levels.json)")
+    ap.add_argument("--alpha", type=float, default=0.05, help="significance level of the screening (default %(default)s)")
+    ap.add_argument("--max-bbd-factors", type=int, default=4, help="at most this many factors go on (default %(default)s)")
+    ap.add_argument("--steps-to-target", type=int, default=4,
+                    help="ascent steps in which the PB models reach the targets (default %(default)s)")
+    ap.add_argument("--max-ascent-steps", type=int, default=12, help="default %(default)s")
+    ap.add_argument("--centre-points", type=int, default=5, help="Box-Behnken centre replicates (seeds) (default %(default)s)")
+    ap.add_argument("--bbd-seeds", choices=("cycle", "common"), default="cycle",
+                    help="packing seeds of the Box-Behnken edge runs: cycle through the centre-point seeds "
+                         "(default) or all on --seed")
+    ap.add_argument("--verify-seeds", type=int, default=3, help="verification repeats (default %(default)s)")
+    ap.add_argument("--refine", type=int, default=2, help="bias-corrected verification rounds at most (default %(default)s)")
+    ap.add_argument("--tol", default="F_R=0.5,L=0.5", help="percent errors that end the refinement (default %(default)s)")
+    ap.add_argument("--runner", choices=("compression", "synthetic"), default="compression",
+                    help="compression: the engine; synthetic: an analytic stand-in for tests and demos")
+    ap.add_argument("--synthetic-delay", type=float, default=0.0, help=argparse.SUPPRESS)
+    ap.add_argument("--no-figures", action="store_true", help="report without figures (faster)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def config_from_args(a) -> CampaignConfig:
+    spec = dict(PRESETS[a.preset])
+    if a.diameter:
+        spec["diameter_m"] = a.diameter
+    if a.length:
+        spec["length_m"] = a.length
+    if a.radius:
+        spec["particle_radius_m"] = a.radius
+    return CampaignConfig(
+        out=a.out, targets=_parse_pairs(a.targets, "--targets"), scale_targets=not a.no_scale_targets,
+        preset=a.preset, speed_m_s=a.speed, seed=a.seed, runner=a.runner, base_model=a.base_model,
+        levels_file=a.levels, alpha=a.alpha, max_bbd_factors=a.max_bbd_factors,
+        steps_to_target=a.steps_to_target, max_ascent_steps=a.max_ascent_steps,
+        centre_points=a.centre_points, bbd_seeds=a.bbd_seeds, verify_seeds=a.verify_seeds, refine=a.refine,
+        tol_percent=_parse_pairs(a.tol, "--tol"),
+        write_params="" if a.no_write_params else a.write_params, figures=not a.no_figures, **spec)
+
+
+def run_campaign(cfg: CampaignConfig, executor=None, command: str | None = None, log=None) -> dict:
+    """Run (or resume) a campaign, write report, summary and parameter file; returns the result."""
+    from cosim.calibration.report import write_report
+    if cfg.verify_seeds < 1 or cfg.centre_points < 1:
+        raise CampaignError("--verify-seeds and --centre-points must be at least 1")
+    t0 = time.time()
+    started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    own = executor is None
+    ex = executor or make_executor()
+    store = RunStore(cfg.out)
+    n_before = len(store.keys())
+    try:
+        camp = Campaign(cfg, ex, store, log=log)
+        res = camp.run()
+    finally:
+        if own:
+            ex.close()
+    prov = {"command": command, "git": git_state(), "date_utc": started,
+            "campaign_wall_time_s": round(time.time() - t0, 1), "executor": ex.describe(),
+            "runs_executed_now": ex.executed, "runs_reused": ex.reused,
+            "run_time_executed_s": round(ex.run_time_s, 1), "store_runs_before": n_before,
+            "store_runs_after": len(store.keys()), "python": sys.version.split()[0]}
+    res["provenance"] = prov
+    pp = cfg.params_path()
+    res["params_path"] = str(pp) if pp else None
+    out = Path(cfg.out)
+    (out / "campaign.json").write_text(json.dumps(summary_dict(res), indent=1, sort_keys=True) + "\n")
+    if pp:
+        write_parameters(res, pp, prov)
+    report = write_report(res, out, figures=cfg.figures)
+    (out / "provenance.json").write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n")
+    res["report"] = str(report)
+    return res
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        a = ap.parse_args(argv)
+        cfg = config_from_args(a)
+    except argparse.ArgumentTypeError as e:
+        ap.error(str(e))
+    workers = a.workers if a.workers is not None else (os.cpu_count() or 1)
+    try:
+        ex = make_executor(workers=workers, scheduler=a.scheduler, threads=a.threads,
+                           progress=not a.no_progress, synthetic_delay_s=a.synthetic_delay)
+    except OSError as e:
+        print(f"error: cannot reach the Dask scheduler {a.scheduler}: {e}", file=sys.stderr)
+        return 2
+    cmd = "python -m cosim.calibration.campaign " + " ".join(argv)
+    try:
+        with ex:
+            res = run_campaign(cfg, ex, command=cmd)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {ex.executed} run(s) finished and stored in {Path(cfg.out) / 'runs'}; "
+              f"run the same command again to resume", file=sys.stderr)
+        return 130
+    except (CampaignError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    fin = res["verification"]["final"]["stats"]
+    print(f"calibrated in {res['n_runs']} runs ({res['provenance']['runs_executed_now']} executed now, "
+          f"{res['provenance']['campaign_wall_time_s']:.0f} s)")
+    for r in RESPONSES:
+        s = fin[r]
+        print(f"  {r}: mean {s['mean']:.4g} {UNITS[r]} (sd {s['sd']:.3g}) vs target "
+              f"{res['targets'][r]:.4g}: error {s['error_percent']:+.2f} %")
+    print(f"report: {res['report']}")
+    if res["params_path"]:
+        print(f"parameters: {res['params_path']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
