@@ -18,7 +18,8 @@ from numba import njit, prange
 from model.engine.geometry_kernels import sphere_wall_contacts
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
-from model.laws.parallel_bond import bond_stresses, rotate_to_frame, bond_energy
+from model.laws.parallel_bond import (bond_stresses, bond_energy, frame_rotation,
+                                      apply_frame_rotation)
 
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
                 "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
@@ -260,10 +261,12 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         bwx, bwy, bwz = wx - wn * mx, wy - wn * my, wz - wn * mz
         half_spin = 0.25 * ((omega[i, 0] + omega[j, 0]) * mx + (omega[i, 1] + omega[j, 1]) * my
                             + (omega[i, 2] + omega[j, 2]) * mz) * dt
-        fsx, fsy, fsz = rotate_to_frame(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
-                                        ox, oy, oz, mx, my, mz, half_spin)
-        mbx, mby, mbz = rotate_to_frame(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
-                                        ox, oy, oz, mx, my, mz, half_spin)
+        # one rotation (old -> mid frame, then half the spin) carries both stored vectors
+        kx, ky, kz, rc, rs, cs, ss = frame_rotation(ox, oy, oz, mx, my, mz, half_spin)
+        fsx, fsy, fsz = apply_frame_rotation(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
+                                             kx, ky, kz, rc, rs, mx, my, mz, cs, ss)
+        mbx, mby, mbz = apply_frame_rotation(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
+                                             kx, ky, kz, rc, rs, mx, my, mz, cs, ss)
         rb = bond_rb[b]
         area = math.pi * rb * rb
         polar = 0.5 * math.pi * rb ** 4
@@ -289,8 +292,9 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         mbx -= kn * inertia_b * bwx * dt
         mby -= kn * inertia_b * bwy * dt
         mbz -= kn * inertia_b * bwz * dt
-        fsx, fsy, fsz = rotate_to_frame(fsx, fsy, fsz, mx, my, mz, nx, ny, nz, half_spin)
-        mbx, mby, mbz = rotate_to_frame(mbx, mby, mbz, mx, my, mz, nx, ny, nz, half_spin)
+        kx, ky, kz, rc, rs, cs, ss = frame_rotation(mx, my, mz, nx, ny, nz, half_spin)
+        fsx, fsy, fsz = apply_frame_rotation(fsx, fsy, fsz, kx, ky, kz, rc, rs, nx, ny, nz, cs, ss)
+        mbx, mby, mbz = apply_frame_rotation(mbx, mby, mbz, kx, ky, kz, rc, rs, nx, ny, nz, cs, ss)
         sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
         bond_sigma[b] = sigma
         bond_tau[b] = tau

@@ -61,6 +61,42 @@ def rotate_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, spin):
 
 
 @njit(cache=True, inline="always")
+def frame_rotation(ox, oy, oz, nx, ny, nz, spin):
+    """Parameters of ``rotate_to_frame`` computed once, to carry several vectors:
+    (axis k, cos, sin) of the smallest rotation o -> n, then (cos, sin) of the spin about n
+    (series to 5th order, exact to round-off for the spins of one time step)."""
+    kx = oy * nz - oz * ny
+    ky = oz * nx - ox * nz
+    kz = ox * ny - oy * nx
+    s = math.sqrt(kx * kx + ky * ky + kz * kz)
+    c = ox * nx + oy * ny + oz * nz
+    if s > 1e-14:
+        kx, ky, kz = kx / s, ky / s, kz / s
+    else:
+        s = 0.0
+        c = 1.0
+    a2 = spin * spin
+    if abs(spin) < 1e-2:
+        cs = 1.0 - 0.5 * a2 + a2 * a2 / 24.0
+        ss = spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
+    else:
+        cs = math.cos(spin)
+        ss = math.sin(spin)
+    return kx, ky, kz, c, s, cs, ss
+
+
+@njit(cache=True, inline="always")
+def apply_frame_rotation(vx, vy, vz, kx, ky, kz, c, s, nx, ny, nz, cs, ss):
+    """Same result as ``rotate_to_frame`` with the parameters of ``frame_rotation``."""
+    if s != 0.0:
+        vx, vy, vz = _rotate(vx, vy, vz, kx, ky, kz, c, s)
+    if ss != 0.0:
+        vx, vy, vz = _rotate(vx, vy, vz, nx, ny, nz, cs, ss)
+    d = vx * nx + vy * ny + vz * nz
+    return vx - d * nx, vy - d * ny, vz - d * nz
+
+
+@njit(cache=True, inline="always")
 def bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb):
     """(sigma_max, tau_max) of a bond: tension positive."""
     area = math.pi * rb * rb
