@@ -424,19 +424,21 @@ class Campaign:
         cfg = self.cfg
         chosen = asc["chosen"]
         centre = asc["best_row"]
-        facs, notes = [], []
+        facs, notes, box = [], [], {}
         for f in chosen:
             pbf = self.pb_factors[FACTORS.index(f)]
             h = max(abs(asc["step_natural"].get(f, 0.0)), cfg.bbd_min_half_range * pbf.half_range)
-            lo, hi = centre[f] - h, centre[f] + h
+            c = centre[f]
             llo, lhi = self.limits[f]
-            if lo < llo:
-                lo, hi = llo, llo + 2 * h
+            if c - h < llo:
+                c = llo + h
                 notes.append(f"{f}: box shifted up to its physical limit {llo:g}")
-            if hi > lhi:
-                lo, hi = max(llo, lhi - 2 * h), lhi
+            if c + h > lhi:
+                h = min(h, 0.5 * (lhi - llo))
+                c = lhi - h
                 notes.append(f"{f}: box shifted down to its physical limit {lhi:g}")
-            facs.append(Factor(f, _sig(lo, 10), _sig(hi, 10), pbf.unit))
+            box[f] = (c, h)
+            facs.append(Factor(f, c - h, c + h, pbf.unit))
         design = box_behnken(facs, centre=cfg.centre_points)
         coded = design.coded[chosen].to_numpy()
         is_centre = np.all(np.abs(coded) < 1e-12, axis=1)
@@ -451,11 +453,11 @@ class Campaign:
             else:
                 seeds.append(cfg.seed + (e % cfg.centre_points if cfg.bbd_seeds == "cycle" else 0))
                 e += 1
-        nat = design.natural
         rows = []
         for i in range(design.n_runs):
             row = dict(asc["fixed"])
-            row.update({f: float(nat.iloc[i][f]) for f in chosen})
+            # natural = c + x h exactly, so the centre is the best step itself (its run is reused)
+            row.update({f: box[f][0] + float(design.coded[f].iloc[i]) * box[f][1] for f in chosen})
             rows.append({f: row[f] for f in FACTORS})
         self.log(f"[3/4] Box-Behnken design on {', '.join(chosen)}: {design.n_runs} runs "
                  f"({int(is_centre.sum())} centre points on seeds {cfg.seed}-{cfg.seed + k - 1})")
