@@ -1,7 +1,6 @@
 # astramill: every target bootstraps .venv from requirements.txt when it is missing.
 PY      := .venv/bin/python
 VENV_OK := .venv/.installed
-export NUMBA_CACHE_DIR := $(CURDIR)/.numba_cache
 THREADS ?= 2
 
 .PHONY: run test test-slow bench fmu venv clean

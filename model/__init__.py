@@ -1,0 +1,31 @@
+"""astramill physics library.
+
+numba's on-disk cache is keyed by the file that holds a jitted function, not by the files of
+the functions it inlines, so editing a law would silently keep the old compiled kernel. The
+cache therefore lives in a folder named by a hash of all kernel sources (set before numba is
+imported): ``$NUMBA_CACHE_DIR/<hash>`` or ``<repo>/.numba_cache/<hash>``.
+"""
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+
+def _kernel_cache_dir():
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for sub in ("engine", "laws", "effects"):
+        for p in sorted((here / sub).glob("*.py")):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    base = os.environ.get("ASTRAMILL_NUMBA_CACHE_BASE") or os.environ.get("NUMBA_CACHE_DIR") \
+        or str(here.parent / ".numba_cache")
+    base = str(Path(base))
+    if Path(base).name == h.hexdigest()[:12]:
+        return base
+    os.environ["ASTRAMILL_NUMBA_CACHE_BASE"] = base
+    return str(Path(base) / h.hexdigest()[:12])
+
+
+if "numba" not in sys.modules:
+    os.environ["NUMBA_CACHE_DIR"] = _kernel_cache_dir()

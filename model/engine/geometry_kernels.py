@@ -58,7 +58,7 @@ def to_world_vec(R, x, y, z):
             R[2, 0] * x + R[2, 1] * y + R[2, 2] * z)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_param,
                          tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
                          buf):
