@@ -6,14 +6,16 @@ runs, without a person in the loop:
 
 1. **Plackett-Burman screening** (12 runs) of the five bond parameters A-E at the two levels of
    ``levels.json`` (derived from the tissue's physics, see :func:`physics_levels`), packing
-   seed ``seed``; effects and t-tests against the 6 dummy columns for F_R and L.
+   seed ``seed``; effects and t-tests against the 6 dummy columns for F_R and L. One more run
+   at the design centre (same seed) shows the curvature and is the origin of the ascent.
 2. Factors with p > alpha (0.05) for both responses are fixed at their centre. At least 3
    factors go on (a Box-Behnken design needs 3; the most significant are kept), at most
    ``max_bbd_factors`` (4, as in the study). **Steepest ascent** on these from the design
    centre along the Gauss-Newton direction of the two PB first-order models: the smallest
    coded move that brings both predicted responses onto their targets,
    ``dx = pinv(J) r`` with ``J_ij = b_ij / T_i`` (coded coefficients over the targets) and
-   ``r_i = (T_i - y0_i) / T_i``; the step is ``dx / steps_to_target``, so the linear models
+   ``r_i = (T_i - y0_i) / T_i``, y0 the simulated centre point (not the PB intercept, the
+   corners' mean, which curvature can put on the wrong side of a target); the step is ``dx / steps_to_target``, so the linear models
    reach the targets after ``steps_to_target`` (4) steps. The path is built with
    :func:`cosim.calibration.designs.steepest_ascent_path`. Steps run in order (batches of
    as many runs as the executor has slots); the combined error
@@ -28,8 +30,9 @@ runs, without a person in the loop:
    of each factor: one ascent step, at least ``bbd_min_half_range`` (0.25) of its PB
    half-range. Full quadratic models of F_R and L with ANOVA and lack of fit.
 4. **Desirability optimum** (target goals for both responses, limits symmetric around the
-   target) inside the Box-Behnken box; of the solutions with the best desirability, the one
-   nearest the design centre (the best-supported prediction). **Verification**: the optimum on
+   target) inside the Box-Behnken box (widened to +-``opt_extrapolate`` = 1.5 coded units only
+   when the surfaces cannot reach the aim inside it); of the solutions with the best
+   desirability, the one nearest the design centre (the best-supported prediction). **Verification**: the optimum on
    ``verify_seeds`` (3) fresh packing seeds (after the centre-point seeds); mean, spread and
    errors. If a mean misses its target by more than ``tol`` (0.5 %), up to ``refine`` (2)
    bias-corrected rounds: the targets of the optimisation are shifted by the verified bias
@@ -176,6 +179,7 @@ class CampaignConfig:
     tol_percent: dict = field(default_factory=lambda: {"F_R": 0.5, "L": 0.5})
     accept_percent: dict = field(default_factory=lambda: {"F_R": 1.0, "L": 1.6})
     opt_starts: int = 30
+    opt_extrapolate: float = 1.5      # widened box (coded) when the aim is out of the design box
     stop_drop_ratio: float = 0.6
     min_post_peak_strain: float = 0.02
     write_params: str | None = None   # None: default rule (see module doc); "" : do not write
@@ -312,9 +316,12 @@ class Campaign:
         nat = design.natural
         rows = [dict(zip(FACTORS, (float(row[f]) for f in FACTORS))) for _, row in nat.iterrows()]
         seeds = [cfg.seed] * len(rows)
-        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs")
-        recs = self.evaluate(rows, seeds, "screening", "1/4 Plackett-Burman")
+        centre = {f.name: f.centre for f in self.pb_factors}
+        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs + the centre point")
+        # the centre point (same seed) measures the curvature and is the origin of the ascent
+        recs = self.evaluate(rows + [centre], seeds + [cfg.seed], "screening", "1/4 Plackett-Burman")
         self._require_ok(recs, "Plackett-Burman screening")
+        crec, recs = recs[-1], recs[:-1]
         table = self._table(rows, recs, seeds)
         table.insert(0, "run", np.arange(1, len(rows) + 1))
         data = table.copy()
@@ -340,8 +347,12 @@ class Campaign:
             chosen += extra
         chosen = [f for f in FACTORS if f in chosen]
         fixed = {f: self.pb_factors[FACTORS.index(f)].centre for f in FACTORS if f not in chosen}
+        cvals = {r: float(crec["result"][r]) for r in RESPONSES}
+        centre_info = dict(natural=centre, key=crec["key"], values=cvals,
+                           error=combined_error(cvals["F_R"], cvals["L"], self.targets),
+                           curvature={r: cvals[r] - float(table[r].mean()) for r in RESPONSES})
         return dict(design=design, table=table, analyses=analyses, p=p, significant=significant,
-                    chosen=chosen, fixed=fixed, notes=notes)
+                    chosen=chosen, fixed=fixed, notes=notes, centre=centre_info)
 
     # ---------------------------------------------------------------- stage 2
     def ascent(self, pb: dict) -> dict:
@@ -350,7 +361,10 @@ class Campaign:
         facs = [self.pb_factors[FACTORS.index(f)] for f in chosen]
         T = np.array([self.targets[r] for r in RESPONSES])
         J = np.array([[pb["analyses"][r].fit.linear_coefficients()[f] for f in chosen] for r in RESPONSES])
-        y0 = np.array([float(pb["analyses"][r].fit.params[0]) for r in RESPONSES])
+        # from the simulated centre, not the PB intercept (the mean of the corners): the
+        # responses are curved over the screening box, so the corners' mean can lie on the
+        # other side of a target than the centre does
+        y0 = np.array([pb["centre"]["values"][r] for r in RESPONSES])
         Jn = J / T[:, None]
         resid = (T - y0) / T
         dx = np.linalg.pinv(Jn) @ resid
@@ -476,7 +490,7 @@ class Campaign:
                     scatter=scatter, notes=notes, chosen=chosen, fixed=asc["fixed"])
 
     # ---------------------------------------------------------------- stage 4
-    def optimum(self, srf: dict, targets: dict) -> dict:
+    def _optimise(self, srf: dict, targets: dict, bounds=None):
         cfg = self.cfg
         goals = []
         for r in RESPONSES:
@@ -484,20 +498,40 @@ class Campaign:
             t = targets[r]
             w = max(0.05, float(np.max(np.abs(y - t))) / abs(t) * 1.05)
             goals.append(Goal(r, "target", target=t, low=t * (1 - w), high=t * (1 + w)))
-        res = optimise_desirability(srf["fits"], goals, n_starts=cfg.opt_starts, seed=0, max_solutions=10)
+        res = optimise_desirability(srf["fits"], goals, bounds=bounds, n_starts=cfg.opt_starts, seed=0,
+                                    max_solutions=10)
         dbest = res.best.desirability
         facs = {f.name: f for f in srf["factors"]}
-        cands = [s for s in res.solutions if s.desirability >= dbest - 1e-6]
+        cands = [s_ for s_ in res.solutions if s_.desirability >= dbest - 1e-6]
 
         def dist(sol):
             return float(np.sqrt(sum(float(facs[n].to_coded(v)) ** 2 for n, v in sol.factors.items())))
 
         sol = min(cands, key=lambda s_: (round(dist(s_), 9), -s_.desirability))
+        miss = max(abs(sol.predicted[r] - targets[r]) / abs(targets[r]) for r in RESPONSES)
+        return dict(result=res, solution=sol, goals=goals, coded_distance=dist(sol), n_equal=len(cands),
+                    miss=miss)
+
+    def optimum(self, srf: dict, targets: dict) -> dict:
+        """Desirability optimum inside the Box-Behnken box; when the surfaces cannot reach the aim
+        there (predicted miss > 0.1 %), inside a box widened to +-``opt_extrapolate`` coded units
+        (a mild extrapolation, stated in the report; the verification runs judge it)."""
+        cfg = self.cfg
+        opt = self._optimise(srf, targets)
+        opt["extrapolated"] = None
+        if opt["miss"] > 1e-3 and cfg.opt_extrapolate > 1.0:
+            e = cfg.opt_extrapolate
+            bounds = {f.name: (max(self.limits[f.name][0], float(f.to_natural(-e))),
+                               min(self.limits[f.name][1], float(f.to_natural(e)))) for f in srf["factors"]}
+            wide = self._optimise(srf, targets, bounds)
+            if wide["miss"] < opt["miss"] - 1e-6:
+                wide["extrapolated"] = e
+                opt = wide
         natural = dict(srf["fixed"])
-        natural.update({k: _sig(v, 8) for k, v in sol.factors.items()})
-        natural = {f: natural[f] for f in FACTORS}
-        return dict(result=res, solution=sol, natural=natural, targets=dict(targets), goals=goals,
-                    coded_distance=dist(sol), n_equal=len(cands))
+        natural.update({k: _sig(v, 8) for k, v in opt["solution"].factors.items()})
+        opt["natural"] = {f: natural[f] for f in FACTORS}
+        opt["targets"] = dict(targets)
+        return opt
 
     def verification(self, srf: dict) -> dict:
         cfg = self.cfg
@@ -573,6 +607,7 @@ def summary_dict(res: dict) -> dict:
                       "p_values": json.loads(res["pb"]["p"].to_json(double_precision=15)),
                       "significant": res["pb"]["significant"], "chosen": res["pb"]["chosen"],
                       "fixed": res["pb"]["fixed"], "notes": res["pb"]["notes"],
+                      "centre_point": {k: v for k, v in res["pb"]["centre"].items() if k != "key"},
                       "analyses": {r: a.to_dict() for r, a in res["pb"]["analyses"].items()}},
         "ascent": {"direction_coded": res["ascent"]["direction"], "step_coded": res["ascent"]["step_coded"],
                    "step_natural": res["ascent"]["step_natural"], "steps": _records(res["ascent"]["table"]),
@@ -584,7 +619,8 @@ def summary_dict(res: dict) -> dict:
         "verification": {"seeds": ver["seeds"], "rounds": [
             {"round": r["round"], "aim": r["aim"], "natural": r["natural"], "stats": r["stats"],
              "error": r["error"], "runs": _records(r["table"]),
-             "optimum": r["optimum"]["solution"].to_dict()} for r in ver["rounds"]],
+             "optimum": r["optimum"]["solution"].to_dict(),
+             "extrapolated": r["optimum"]["extrapolated"]} for r in ver["rounds"]],
             "final_round": fin["round"], "accepted": ver["accepted"]},
         "calibrated_bond": {k: v for k, v in _bond_of(res, fin["natural"]).items()},
         "n_runs": res["n_runs"], "runs_per_stage": {k: len(v) for k, v in res["used"].items()},

@@ -315,6 +315,7 @@ class _Progress:
         self.bar = None
         if enabled and total:
             from tqdm import tqdm
+            tqdm.monitor_interval = 0  # no monitor thread: the process pool forks this process
             self.bar = tqdm(total=total, initial=cached, desc=desc, unit="run", file=sys.stderr,
                             dynamic_ncols=True, mininterval=0.5,
                             bar_format="{desc}: {bar} {n_fmt}/{total_fmt} runs done{postfix}")
@@ -362,6 +363,7 @@ class BaseExecutor:
 
     def run(self, items: Sequence[dict], store: RunStore, desc: str = "runs") -> list[dict]:
         """Records (from the store) of ``items`` (inputs dicts), in their order."""
+        items = [normalise(i) for i in items]  # what runs is exactly what the key says
         keys = [run_key(i) for i in items]
         unique = list(dict.fromkeys(keys))
         inputs = {k: i for k, i in zip(keys, items)}

@@ -253,6 +253,11 @@ def build_report(res: dict) -> str:
     add("")
     add(md_table(_design_cols(pb["table"], FACTORS, ("broken_fraction", "quasi_static_warnings")), FMT))
     add("")
+    c = pb["centre"]
+    add("Centre point (same seed; the origin of the ascent): " + ", ".join(
+        f"{r} = {c['values'][r]:.5g} (centre - mean of the corners: {c['curvature'][r]:+.4g})" for r in RESPONSES)
+        + f", error {c['error']:.4f}.")
+    add("")
     for r in RESPONSES:
         add(f"### Screening of {r}")
         add("")
@@ -277,7 +282,7 @@ def build_report(res: dict) -> str:
     dtxt = ", ".join(f"{f} {v:+.4f}" for f, v in asc["direction"].items())
     add("Direction: the Gauss-Newton step of the two first-order screening models, the smallest coded "
         "move dx with J dx = r, J_ij = b_ij / T_i (coded coefficients over the targets), "
-        "r_i = (T_i - y0_i) / T_i at the design centre: dx = pinv(J) r = (" + dtxt + "). "
+        "r_i = (T_i - y0_i) / T_i with y0 the simulated centre point: dx = pinv(J) r = (" + dtxt + "). "
         f"Step = dx / {cfg.steps_to_target} (the linear models reach both targets at step "
         f"{cfg.steps_to_target}), coded {asc['step_coded']:.4g} of base factor {asc['base']}; natural step: "
         + ", ".join(f"{f} {v:+.4g}" for f, v in asc["step_natural"].items())
@@ -340,7 +345,10 @@ def build_report(res: dict) -> str:
         add("")
         add("Aim: " + ", ".join(f"{r} = {rd['aim'][r]:.6g}" for r in RESPONSES)
             + f"; solutions with the best desirability: {opt['n_equal']}, coded distance of the chosen "
-            f"one from the centre {opt['coded_distance']:.3f}.")
+            f"one from the centre {opt['coded_distance']:.3f}."
+            + (f" The surfaces cannot reach the aim inside the design box, so the optimum was searched in "
+               f"the box widened to +-{opt['extrapolated']:g} coded units (extrapolation)."
+               if opt.get("extrapolated") else ""))
         add("")
         add(_code(opt["result"].summary_text(max_solutions=3)))
         add("")
