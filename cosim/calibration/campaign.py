@@ -19,9 +19,10 @@ runs, without a person in the loop:
    reach the targets after ``steps_to_target`` (4) steps. The path is built with
    :func:`cosim.calibration.designs.steepest_ascent_path`. Steps run in order (batches of
    as many runs as the executor has slots); the combined error
-   ``e = sqrt(((F_R - F*)/F*)^2 + ((L - L*)/L*)^2)`` decides: the ascent stops at the first
-   step whose error is above the best one so far (the error "turns up"), and the best step is
-   the centre of
+   ``e = sqrt(((F_R - F*)/F*)^2 + ((L - L*)/L*)^2)`` decides: the ascent stops after the error
+   turned up, i.e. when ``ascent_patience`` (2) steps in a row are worse than the best one so
+   far (one bad step can be the jitter of a brittle failure), and the best step is the centre
+   of
 3. a **Box-Behnken design** with ``centre_points`` (5) centre replicates on packing seeds
    ``seed, seed+1, ...`` (pure error = specimen-to-specimen scatter); the edge runs cycle
    through the same seeds, so the residual holds the same scatter (a valid lack-of-fit test)
@@ -50,6 +51,20 @@ runs only from stored results, so an interrupted campaign resumes by running the
 command again, and the report (``OUT/report.md``, :mod:`cosim.calibration.report`) is the
 same byte for byte (apart from its provenance block).
 
+Running it::
+
+    # the real campaign: paper specimen 14 x 37.5 mm, r = 0.5 mm (6505 spheres), 1 m/s,
+    # local process pool with one worker per core (1 numba thread each); writes and makes
+    # default model/parameters/astragalus_root_calibrated.json
+    python -m cosim.calibration.campaign --targets F_R=1451.8,L=4.43 --out runs/calibration
+    # interrupted (Ctrl-C, kill, reboot)? the same command resumes; only missing runs are run
+    # quick look with a small specimen (targets scaled to equal stress/strain; parameters go
+    # to OUT/astragalus_root_calibrated.json, the committed default is not touched)
+    python -m cosim.calibration.campaign --preset quick --out runs/calibration-quick
+    # on a Dask cluster (workers need this repository on PYTHONPATH and its .venv):
+    #   dask scheduler   /   dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
+    python -m cosim.calibration.campaign --out runs/calibration --scheduler tcp://HOST:8786
+
 Targets are given for the study's 14 x 37.5 mm segment; for a smaller specimen (``--preset
 quick``/``tiny``) they are scaled to the same stress (F by the cross-section) and strain (L by
 the length) unless ``--no-scale-targets``.
@@ -61,6 +76,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -169,7 +185,7 @@ class CampaignConfig:
     max_bbd_factors: int = 4
     steps_to_target: int = 4
     max_ascent_steps: int = 12
-    ascent_patience: int = 1
+    ascent_patience: int = 2          # stop when this many steps in a row are worse than the best
     ascent_batch: int = 0             # 0: the executor's slots (does not change the result)
     bbd_min_half_range: float = 0.25
     bbd_seeds: str = "cycle"          # cycle | common (edge runs all on ``seed``)
@@ -730,6 +746,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--steps-to-target", type=int, default=4,
                     help="ascent steps in which the PB models reach the targets (default %(default)s)")
     ap.add_argument("--max-ascent-steps", type=int, default=12, help="default %(default)s")
+    ap.add_argument("--ascent-patience", type=int, default=2,
+                    help="stop the ascent when this many steps in a row are worse than the best (default %(default)s)")
     ap.add_argument("--centre-points", type=int, default=5, help="Box-Behnken centre replicates (seeds) (default %(default)s)")
     ap.add_argument("--bbd-seeds", choices=("cycle", "common"), default="cycle",
                     help="packing seeds of the Box-Behnken edge runs: cycle through the centre-point seeds "
@@ -758,6 +776,7 @@ def config_from_args(a) -> CampaignConfig:
         preset=a.preset, speed_m_s=a.speed, seed=a.seed, runner=a.runner, base_model=a.base_model,
         levels_file=a.levels, alpha=a.alpha, max_bbd_factors=a.max_bbd_factors,
         steps_to_target=a.steps_to_target, max_ascent_steps=a.max_ascent_steps,
+        ascent_patience=a.ascent_patience,
         centre_points=a.centre_points, bbd_seeds=a.bbd_seeds, verify_seeds=a.verify_seeds, refine=a.refine,
         tol_percent=_parse_pairs(a.tol, "--tol"),
         write_params="" if a.no_write_params else a.write_params, figures=not a.no_figures, **spec)
@@ -814,16 +833,25 @@ def main(argv=None) -> int:
         print(f"error: cannot reach the Dask scheduler {a.scheduler}: {e}", file=sys.stderr)
         return 2
     cmd = "python -m cosim.calibration.campaign " + " ".join(argv)
+    got = {}
+
+    def on_term(signum, frame):  # `kill PID`: stop like Ctrl-C (workers stopped, runs kept)
+        got["signal"] = signum
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
     try:
         with ex:
             res = run_campaign(cfg, ex, command=cmd)
     except KeyboardInterrupt:
         print(f"\ninterrupted: {ex.executed} run(s) finished and stored in {Path(cfg.out) / 'runs'}; "
               f"run the same command again to resume", file=sys.stderr)
-        return 130
+        return 128 + got.get("signal", signal.SIGINT)
     except (CampaignError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     fin = res["verification"]["final"]["stats"]
     print(f"calibrated in {res['n_runs']} runs ({res['provenance']['runs_executed_now']} executed now, "
           f"{res['provenance']['campaign_wall_time_s']:.0f} s)")

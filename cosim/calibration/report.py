@@ -113,7 +113,9 @@ def verification_plot(res: dict, store, path) -> Path:
     s = fin["stats"]
     ax.errorbar([s["L"]["mean"]], [s["F_R"]["mean"]], xerr=[s["L"]["sd"]], yerr=[s["F_R"]["sd"]],
                 fmt="s", color="tab:green", capsize=4, label="mean +- sd")
-    ax.plot([T["L"]], [T["F_R"]], "*", ms=14, color="tab:red", label=f"measured {T['F_R']:.5g} N at {T['L']:.4g} mm")
+    scaled = T != res["config"].targets
+    ax.plot([T["L"]], [T["F_R"]], "*", ms=14, color="tab:red",
+            label=f"measured{' (scaled to this specimen)' if scaled else ''}: {T['F_R']:.5g} N at {T['L']:.4g} mm")
     ax.set_xlabel("platen displacement from first contact (mm)")
     ax.set_ylabel("force (N)")
     ax.set_title(f"Verification at the optimum (round {fin['round']})")

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from cosim.calibration import campaign as cp
 from cosim.calibration.executor import RunStore, SerialExecutor, run_key
 from cosim.calibration.report import report_body
@@ -79,8 +81,10 @@ def test_resume_after_kill_gives_the_same_report(tmp_path):
     assert report_body((out / "report.md").read_text()) == report_body((ref / "report.md").read_text())
 
 
-def test_ctrl_c_stops_cleanly_and_keeps_the_finished_runs(tmp_path):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_kill_stops_cleanly_and_keeps_the_finished_runs(tmp_path, sig):
     import signal
+    signum = getattr(signal, sig)
     out = tmp_path / "int"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "0.25"), cwd=ROOT, env=env,
@@ -90,9 +94,9 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_runs(tmp_path):
     while time.time() - t0 < 120 and not (runs.is_dir() and len(list(runs.glob("*.json"))) >= 4):
         assert p.poll() is None
         time.sleep(0.05)
-    p.send_signal(signal.SIGINT)  # what Ctrl-C sends to the campaign (its workers ignore it)
+    p.send_signal(signum)  # Ctrl-C (the workers ignore it) or `kill PID`
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == 128 + signum, err
     assert "run the same command again to resume" in err
     store = RunStore(out)
     keys = store.keys()
