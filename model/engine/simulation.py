@@ -22,6 +22,9 @@ from model.engine.timestep import stable_time_step
 from model.validation import ParameterError, check_range, positive, non_negative
 
 CHECKPOINT_VERSION = 1
+# below this many active particles a step is too short to share: the parallel regions' start
+# and join costs more than the work, so runs use one thread unless Simulation.threads is set
+PARALLEL_MIN_PARTICLES = 3000
 
 
 class SimulationUnstable(RuntimeError):
@@ -79,6 +82,7 @@ class Simulation:
         self.track_energy = bool(track_energy)
         self.ke_limit_J = ke_limit_J
         self.check_every = int(check_every)
+        self.threads = None  # None: automatic (1 below PARALLEL_MIN_PARTICLES, else numba's)
         self.time_s = 0.0
         self.step = 0
         self.dt = None
@@ -551,6 +555,11 @@ class Simulation:
             from tqdm import tqdm
             bar = tqdm(total=nsteps, desc=desc, unit="step", mininterval=1.0)
         left = nsteps
+        import numba
+        prev_threads = numba.get_num_threads()
+        n_act = int(self.active.sum())
+        threads = self.threads or (1 if n_act < PARALLEL_MIN_PARTICLES else prev_threads)
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         try:
             while left > 0:
                 k = min(chunk_steps, left)
@@ -583,6 +592,7 @@ class Simulation:
                 if callback is not None and callback(self):
                     break
         finally:
+            numba.set_num_threads(prev_threads)
             if bar is not None:
                 bar.close()
         return self

@@ -57,8 +57,11 @@ class RootModel:
         return replace(self, materials=m)
 
     def to_dict(self):
-        return dict(meta=self.meta, materials=self.materials, interactions=self.interactions,
-                    bond=self.bond, specimen=self.specimen, effects=self.effects)
+        """A deep copy as plain data (changing it leaves the model untouched)."""
+        import copy
+        return copy.deepcopy(dict(meta=self.meta, materials=self.materials,
+                                  interactions=self.interactions, bond=self.bond,
+                                  specimen=self.specimen, effects=self.effects))
 
 
 def _check(d, where):

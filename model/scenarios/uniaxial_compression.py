@@ -45,7 +45,7 @@ class CompressionSettings:
     max_strain: float = 0.35          # stop at this platen travel / specimen height
     stop_drop_ratio: float = 0.6      # stop when the force fell below this share of the peak
     min_post_peak_strain: float = 0.02
-    local_damping: float = 0.0
+    local_damping: float = 0.1        # Cundall local damping: damps the ringing of brittle failures
     record_every_s: float = None      # None: 200 samples up to the expected peak
     vtk_every_m: float = None         # platen travel between VTK snapshots (None: none)
     dt_s: float = None
