@@ -1,0 +1,198 @@
+"""Hammer mill: plots of one run, and a rotor-speed sweep.
+
+    python -m cosim.studies.mill_sweep --out runs/mill_sweep [--rpms 1500,2000,2500,2840,3500]
+                                       [--duration 0.06] [--element-radius 0.0015]
+
+Each sweep point is one batch run (``model.scenarios.hammer_mill.run_mill``) at a constant
+rotor speed, started at speed, with the same feed and seed; its outputs go to
+``DIR/rpm_<speed>/``. The sweep writes ``DIR/sweep.csv`` (rpm, tip speed, final eta, mean
+shaft power and torque over the run, energy, specific energy, final intact-bond fraction)
+and ``DIR/sweep.png``. ``plot_run(DIR)`` turns one run's ``mill_timeseries.csv`` into
+``DIR/mill_timeseries.png`` (eta with the stages, power and torque, masses, bonds).
+
+``run(root, out_dir)`` is the short batch run of ``make run`` (cosim.studies.main_job).
+"""
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+STAGE_COLOURS = {1: "tab:green", 2: "tab:orange", 3: "tab:red"}
+STAGE_NAMES = {1: "I intact cluster", 2: "II dispersion, bond breakage", 3: "III fine fragments"}
+
+
+def read_series(path):
+    with open(path) as f:
+        r = csv.reader(f)
+        head = next(r)
+        rows = [[float(x) for x in line] for line in r if line]
+    a = np.array(rows) if rows else np.zeros((0, len(head)))
+    return {h: a[:, k] for k, h in enumerate(head)}
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _stage_spans(ax, t, stage):
+    for st in (1, 2, 3):
+        sel = np.flatnonzero(stage == st)
+        if sel.size:
+            ax.axvspan(t[sel[0]], t[min(sel[-1] + 1, len(t) - 1)], color=STAGE_COLOURS[st],
+                       alpha=0.08, label=STAGE_NAMES[st])
+
+
+def plot_run(out_dir, title=None):
+    """PNG of one run's time series (reads DIR/mill_timeseries.csv)."""
+    out = Path(out_dir)
+    s = read_series(out / "mill_timeseries.csv")
+    plt = _plt()
+    t = s["time_s"]
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    ax = axs[0, 0]
+    _stage_spans(ax, t, s["stage"])
+    ax.plot(t, 100 * s["eta"], lw=1.6, label="eta (powder / fed)")
+    ax.plot(t, 100 * s["eta_discharged"], lw=1.0, ls="--", label="discharged / fed")
+    ax.set_ylabel("breakage rate (%)")
+    ax.legend(fontsize=7, loc="upper left")
+    ax = axs[0, 1]
+    ax.plot(t, s["power_W"], lw=1.2, label="shaft power (W)")
+    ax.set_ylabel("power (W)")
+    ax2 = ax.twinx()
+    ax2.plot(t, s["torque_Nm"], lw=0.8, color="gray", alpha=0.7)
+    ax2.set_ylabel("torque (N m)", color="gray")
+    ax = axs[1, 0]
+    ax.plot(t, 1e3 * s["fed_mass_kg"], label="fed")
+    ax.plot(t, 1e3 * s["chamber_mass_kg"], label="in chamber")
+    ax.plot(t, 1e3 * s["discharged_mass_kg"], label="discharged")
+    ax.plot(t, 1e3 * s["powder_mass_kg"], ls=":", label="powder")
+    ax.set_ylabel("mass (g)")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7)
+    ax = axs[1, 1]
+    ax.plot(t, s["intact_bond_fraction"], label="intact-bond fraction")
+    ax.plot(t, s["intact_segment_mass_fraction"], label="mass in fragments > 1/2 segment")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7)
+    for a in axs.flat:
+        a.grid(alpha=0.3)
+    summ = out / "summary.json"
+    if title is None and summ.exists():
+        d = json.loads(summ.read_text())
+        title = (f"hammer mill {d['settings']['rotor_speed_rpm']:.0f} r/min, r' = "
+                 f"{d['element_radius_m'] * 1e3:g} mm, {d['elements_per_segment']} elements/segment")
+    fig.suptitle(title or "hammer mill")
+    fig.tight_layout()
+    fig.savefig(out / "mill_timeseries.png", dpi=110)
+    plt.close(fig)
+    return out / "mill_timeseries.png"
+
+
+def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seed=0, root=None,
+          progress=True, **settings):
+    """One batch run per rotor speed; returns the rows of sweep.csv."""
+    from model.parameters import load_root_model
+    from model.scenarios.hammer_mill import MillSettings, run_mill, DEFAULT_ELEMENT_RADIUS_M
+    root = root or load_root_model()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for rpm in rpms:
+        s = MillSettings(rotor_speed_rpm=float(rpm), duration_s=duration_s, n_segments=n_segments,
+                         element_radius_m=element_radius_m or DEFAULT_ELEMENT_RADIUS_M, seed=seed,
+                         progress=progress, snapshot_times_s=[], **settings)
+        t = time.time()
+        res = run_mill(root, s, out / f"rpm_{rpm:g}")
+        ser = res.series
+        f = res.summary["final"]
+        fed = ser["fed_mass_kg"] > 0
+        t0 = float(ser["time_s"][fed][0]) if fed.any() else 0.0
+        dt = f["time_s"] - t0
+        rows.append(dict(rotor_speed_rpm=float(rpm), tip_speed_m_s=res.summary["tip_speed_m_s"],
+                         eta=f["eta"], eta_discharged=f["eta_discharged"],
+                         mean_power_W=f["energy_J"] / dt if dt > 0 else math.nan,
+                         mean_torque_Nm=f["energy_J"] / dt / (rpm * 2 * math.pi / 60)
+                         if dt > 0 and rpm > 0 else math.nan,
+                         energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
+                         intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
+                         duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
+                         wall_s=round(time.time() - t, 1)))
+        print(json.dumps(rows[-1]), flush=True)
+        write_sweep(rows, out)
+    plot_sweep(rows, out / "sweep.png")
+    return rows
+
+
+def write_sweep(rows, out):
+    keys = list(rows[0].keys())
+    with open(Path(out) / "sweep.csv", "w") as f:
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(f"{r[k]:.6g}" for k in keys) + "\n")
+
+
+def plot_sweep(rows, path):
+    plt = _plt()
+    rpm = np.array([r["rotor_speed_rpm"] for r in rows])
+    eta = np.array([r["eta"] for r in rows])
+    p = np.array([r["mean_power_W"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.plot(rpm, 100 * eta, "o-", label="breakage rate eta (left)")
+    ax.set_xlabel("rotor speed (r/min)")
+    ax.set_ylabel("breakage rate at the end of the run (%)")
+    ax2 = ax.twinx()
+    ax2.plot(rpm, p, "s--", color="tab:red", label="mean shaft power (right)")
+    ax2.set_ylabel("mean shaft power (W)", color="tab:red")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"hammer mill speed sweep ({rows[0]['duration_s']:g} s simulated per point)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run(root, out_dir, duration_s=0.06):
+    """Short batch run at 2840 r/min for ``make run``; returns its summary's final row."""
+    from model.scenarios.hammer_mill import MillSettings, run_mill
+    res = run_mill(root, MillSettings(duration_s=duration_s, progress=True), out_dir, log=print)
+    plot_run(out_dir)
+    f = res.summary["final"]
+    return dict(final=f, real_time_factor=res.summary["real_time_factor"],
+                element_radius_m=res.summary["element_radius_m"], stages=res.summary["stages"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_sweep")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--rpms", default="1500,2000,2500,2840,3500")
+    ap.add_argument("--duration", type=float, default=0.06)
+    ap.add_argument("--element-radius", type=float, default=None)
+    ap.add_argument("--segments", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--plot-only", action="store_true", help="re-plot DIR/sweep.csv")
+    a = ap.parse_args(argv)
+    if a.plot_only:
+        with open(Path(a.out) / "sweep.csv") as f:
+            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        plot_sweep(rows, Path(a.out) / "sweep.png")
+        return 0
+    rpms = [float(x) for x in a.rpms.split(",")]
+    sweep(rpms, a.duration, a.out, a.element_radius, a.segments, a.seed)
+    print(f"sweep in {a.out}/sweep.csv, plot {a.out}/sweep.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

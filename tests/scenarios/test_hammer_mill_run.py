@@ -1,0 +1,152 @@
+"""A short batch run of the hammer mill: mass conservation at every output time, eta never
+decreasing, power = torque x angular speed, the energy against the engine's wall-work
+ledger, outputs (CSV with units, size distributions, VTK), and the screen's powder rule."""
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from model.scenarios.hammer_mill import MillSettings, run_mill, SERIES_COLUMNS  # noqa: E402
+
+numba.set_num_threads(1)
+DURATION = 0.012
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mill")
+    s = MillSettings(duration_s=DURATION, n_segments=2, batch_interval_s=0.001,
+                     output_every_s=0.001, track_energy=True, snapshot_times_s=[0.0, DURATION],
+                     fragment_times_s=[DURATION], resolution_correction="none")
+    with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+        res = run_mill(None, s, out)
+    return res, out
+
+
+def test_mass_conservation_at_every_output_time(run):
+    res, _ = run
+    s = res.series
+    # element counts: exact
+    assert np.array_equal(s["n_fed_elements"], s["n_chamber_elements"] + s["n_discharged_elements"])
+    # masses: fed = chamber + discharged to rounding (sums of different subsets)
+    np.testing.assert_allclose(s["fed_mass_kg"], s["chamber_mass_kg"] + s["discharged_mass_kg"],
+                               rtol=1e-12, atol=1e-18)
+    assert np.all(s["n_escaped_elements"] == 0)
+    assert s["fed_mass_kg"][-1] == pytest.approx(2 * res.summary["segment_mass_kg"], rel=1e-12)
+    # the fed mass is the segments' mass at the bulk density: 912 kg/m^3 x pi 7^2 x 37.5 mm^3
+    assert res.summary["segment_mass_kg"] == pytest.approx(912 * math.pi * 7e-3 ** 2 * 37.5e-3,
+                                                           rel=0.03)
+    assert res.summary["n_segments_fed"] == 2
+
+
+def test_eta_never_decreases_and_bonds_only_break(run):
+    s = run[0].series
+    assert np.all(np.diff(s["eta"]) >= 0)
+    assert np.all(np.diff(s["eta_discharged"]) >= 0)
+    assert np.all(np.diff(s["intact_bond_fraction"]) <= 1e-15)
+    assert np.all((s["eta"] >= 0) & (s["eta"] <= 1))
+    assert np.all(np.diff(s["stage"]) >= 0)
+
+
+def test_power_is_torque_times_speed_and_energy_matches_ledger(run):
+    res, _ = run
+    s = res.series
+    omega = s["rotor_speed_rpm"] * 2 * math.pi / 60
+    np.testing.assert_allclose(s["power_W"][1:], s["torque_Nm"][1:] * omega[1:], rtol=1e-9,
+                               atol=1e-9)
+    # cumulative energy = integral of the interval powers
+    dt = np.diff(s["time_s"])
+    np.testing.assert_allclose(np.cumsum(s["power_W"][1:] * dt), s["energy_J"][1:], rtol=1e-9,
+                               atol=1e-12)
+    # the rotor is the only moving wall: its energy is the engine's wall-work ledger
+    led = res.mill.sim.energy_ledger()
+    assert s["energy_J"][-1] == pytest.approx(led["wall_work_J"], rel=1e-9)
+    assert s["energy_J"][-1] > 0  # the hammers struck the segments
+    assert s["power_W"].max() > 0
+
+
+def test_outputs_written(run):
+    res, out = run
+    with open(out / "mill_timeseries.csv") as f:
+        head = next(csv.reader(f))
+    assert tuple(head) == SERIES_COLUMNS
+    for col in ("time_s", "eta", "fed_mass_kg", "chamber_mass_kg", "discharged_mass_kg",
+                "torque_Nm", "power_W", "specific_energy_kWh_t", "intact_bond_fraction",
+                "n_fragments", "largest_fragment_mass_kg", "mean_speed_m_s"):
+        assert col in head
+    frag = list(csv.DictReader(open(out / f"fragments_t{DURATION:.4f}s.csv")))
+    m = sum(float(r["mass_kg"]) for r in frag)
+    assert m == pytest.approx(res.series["fed_mass_kg"][-1], rel=1e-9)
+    assert float(frag[-1]["cumulative_mass_fraction"]) == pytest.approx(1.0)
+    vtk = out / "vtk"
+    assert (vtk / "mill.pvd").exists()
+    for name in ("particles_0001.vtu", "bonds_0001.vtu", "rotor_0001.vtu", "wall_chamber.vtu",
+                 "wall_toothed_ring.vtu", "wall_screen.vtu"):
+        assert (vtk / name).stat().st_size > 0, name
+    assert (out / "summary.json").exists()
+    assert res.summary["real_time_factor"] > 0
+
+
+def test_screen_passes_powder_only(run):
+    res, _ = run
+    mill = res.mill
+    sim = mill.sim
+    parts = mill.parts
+    act = np.flatnonzero(sim.active)
+    # a single element whose bonds have all broken: powder; put it on the screen (bottom)
+    i = act[0]
+    e = np.arange(mill.adj_start[i], mill.adj_start[i + 1])
+    sim.bond_intact[mill.adj_bond[e]] = 0
+    j = next(k for k in act[1:] if k not in mill.adj_nbr[e] and
+             np.any(sim.bond_intact[mill.adj_bond[np.arange(mill.adj_start[k], mill.adj_start[k + 1])]]))
+    bottom = parts.chamber_radius_m - sim.radius[i] * 1.1
+    led0 = mill.ledger()
+    sim.pos[i] = [0.0, 0.0, -bottom]
+    sim.pos[j] = [0.01, 0.0, -bottom + 1e-4]  # bonded (fragment of many): stays
+    n = mill._discharge()
+    assert n == 1 and mill.discharged[i] and not mill.discharged[j]
+    assert sim.active[i] == 0 and sim.active[j] == 1
+    led = mill.ledger()
+    assert led["n_discharged"] == led0["n_discharged"] + 1
+    assert led["n_fed"] == led["n_chamber"] + led["n_discharged"]
+    assert led["discharged_mass_kg"] == pytest.approx(led0["discharged_mass_kg"] + sim.mass[i])
+    # the same element beside the screen arc (at the side of the chamber) would stay
+    k = act[-1]
+    e = np.arange(mill.adj_start[k], mill.adj_start[k + 1])
+    sim.bond_intact[mill.adj_bond[e]] = 0
+    sim.pos[k] = [parts.chamber_radius_m - sim.radius[k], 0.0, 0.0]
+    assert mill._discharge() == 0
+
+
+def test_rotor_accelerates_from_rest_and_feed_waits_for_speed():
+    s = MillSettings(rotor_speed_rpm=2840.0, ramp_s=0.003, duration_s=0.0045, n_segments=1,
+                     output_every_s=0.0005, snapshot_times_s=[], fragment_times_s=[],
+                     resolution_correction="none")
+    with pytest.warns(RuntimeWarning):
+        res = run_mill(None, s)
+    rpm = res.series["rotor_speed_rpm"]
+    t = res.series["time_s"]
+    assert np.all(np.diff(rpm) >= 0) and rpm[-1] == pytest.approx(2840.0)
+    # piecewise constant per chunk at the chunk's mid-time: within one chunk of the ramp
+    ramp = 2840.0 * np.minimum(t / 0.003, 1.0)
+    assert np.all(np.abs(rpm[1:] - ramp[1:]) < 2840.0 * 0.05)
+    assert res.summary["feed_times_s"][0] >= 0.003 - 1e-9
+    assert np.all(res.series["fed_mass_kg"][t < 0.003 - 1e-9] == 0)
+
+
+def test_speed_schedule_is_followed():
+    from model.scenarios.hammer_mill import rpm_at, speed_schedule
+    knots = speed_schedule(MillSettings(speed_schedule=[[0.0, 1000.0], [0.1, 3000.0], [0.2, 2000.0]]))
+    assert rpm_at(knots, 0.05) == pytest.approx(2000.0)
+    assert rpm_at(knots, 0.15) == pytest.approx(2500.0)
+    assert rpm_at(knots, 1.0) == pytest.approx(2000.0)
+    knots = speed_schedule(MillSettings(rotor_speed_rpm=1234.0))
+    assert rpm_at(knots, 5.0) == 1234.0

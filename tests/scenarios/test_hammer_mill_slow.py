@@ -1,0 +1,52 @@
+"""Long hammer mill checks (``make test-slow``): the study's three stages in a batch at
+2840 r/min, and breakage rate and power rising with rotor speed."""
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from model.scenarios.hammer_mill import MillSettings, run_mill  # noqa: E402
+
+numba.set_num_threads(1)
+STAGE_RUN_S = 0.4
+
+
+@pytest.mark.slow
+def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
+    """About 15-20 min at the default resolution on one busy core."""
+    res = run_mill(None, MillSettings(duration_s=STAGE_RUN_S, output_every_s=0.005,
+                                      snapshot_times_s=[], fragment_times_s=[STAGE_RUN_S]),
+                   tmp_path)
+    s = res.series
+    st = s["stage"]
+    assert np.all(np.diff(st) >= 0)
+    assert {1, 2, 3} <= set(st.tolist()), f"stages seen: {sorted(set(st.tolist()))}"
+    t1, t2, t3 = (res.summary["stages"][f"stage_{k}_from_s"] for k in ("I", "II", "III"))
+    assert t1 < t2 < t3
+    # stage I: intact; stage III: few bonds and small fragments
+    i1 = np.flatnonzero(st == 1)
+    assert s["intact_bond_fraction"][i1].min() > 0.9
+    i3 = np.flatnonzero(st == 3)
+    assert s["intact_bond_fraction"][i3].max() <= 0.2
+    assert np.all(np.diff(s["eta"]) >= 0)
+    np.testing.assert_allclose(s["fed_mass_kg"], s["chamber_mass_kg"] + s["discharged_mass_kg"],
+                               rtol=1e-12)
+    assert np.all(s["n_escaped_elements"] == 0)
+
+
+@pytest.mark.slow
+def test_breakage_and_power_rise_with_rotor_speed(tmp_path):
+    """Three speeds, 0.05 s each (a few minutes each)."""
+    from cosim.studies.mill_sweep import sweep
+    rows = sweep([1500.0, 2840.0, 3500.0], 0.05, tmp_path, progress=False)
+    eta = [r["eta"] for r in rows]
+    power = [r["mean_power_W"] for r in rows]
+    assert eta[0] < eta[1] < eta[2]
+    assert power[0] < power[1] < power[2]
+    assert (tmp_path / "sweep.png").exists()

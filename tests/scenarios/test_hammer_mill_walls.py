@@ -1,0 +1,100 @@
+"""No element ever leaves the mill through a wall: single elements are fired at tip speed
+at every wall part (screen arc and inlet gap of the chamber wall, both end walls, the
+teeth of the ring, the hub) and the turning hammers strike elements at rest; after every
+few steps no centre may be outside the chamber or inside a solid part."""
+import math
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from model.engine.simulation import Simulation  # noqa: E402
+from model.parameters import load_root_model  # noqa: E402
+from model.scenarios.mill_geometry import build_parts, load_mill_geometry  # noqa: E402
+
+numba.set_num_threads(1)
+R_EL = 1.5e-3
+RPM = 2840.0
+
+
+def _polar(r, deg, y=0.0):
+    t = math.radians(deg)
+    return np.array([r * math.cos(t), y, r * math.sin(t)])
+
+
+def _radial(deg):
+    t = math.radians(deg)
+    return np.array([math.cos(t), 0.0, math.sin(t)])
+
+
+def _tangential(deg):  # direction of the hammers' motion at angle deg (rotation +y)
+    t = math.radians(deg)
+    return np.array([math.sin(t), 0.0, -math.cos(t)])
+
+
+def test_elements_fired_at_every_wall_part_stay_inside():
+    parts = build_parts(load_mill_geometry(), R_EL)
+    g = parts.geometry
+    omega = RPM * 2 * math.pi / 60
+    v = g.tip_speed_m_s(RPM)  # 22.75 m/s
+    hw = parts.half_width_m
+    shots = []  # (name, position, velocity)
+    for deg in (-150, -120, -90, -60, -30):  # screen arc, straight and glancing
+        shots.append((f"screen {deg}", _polar(0.077, deg, 0.01), v * _radial(deg)))
+        shots.append((f"screen glancing {deg}", _polar(0.077, deg, -0.01),
+                      v * (0.6 * _radial(deg) + 0.8 * _tangential(deg))))
+    shots.append(("inlet gap", _polar(0.077, 90.0), v * _radial(90.0)))
+    for sgn in (-1, 1):
+        shots.append((f"end wall {sgn}", np.array([0.055, sgn * (hw - 3e-3), -0.02]),
+                      np.array([0.0, sgn * v, 0.0])))
+        shots.append((f"end wall corner {sgn}", np.array([0.0, sgn * (hw - 4e-3), 0.076]),
+                      v * np.array([0.0, sgn * 0.7, 0.7])))
+    for deg in (0.0, 30.0, 150.0, 200.0):  # tooth tips, head on and from the side
+        shots.append((f"tooth {deg}", _polar(0.077, deg), v * _radial(deg)))
+        shots.append((f"tooth side {deg}", _polar(0.0805, deg + 4.0), -v * _tangential(deg)))
+    for k in range(4):  # hub between the hammers
+        deg = g.rotor.first_hammer_deg + 90.0 * k + 45.0
+        shots.append((f"hub {k}", _polar(0.045, deg), -v * _radial(deg)))
+    for k in range(4):  # at rest in front of each hammer, and head on against it
+        deg = g.rotor.first_hammer_deg + 90.0 * k - 12.0
+        shots.append((f"hammer face {k}", _polar(0.070, deg, 0.005 * (k - 2)), np.zeros(3)))
+        deg2 = g.rotor.first_hammer_deg + 90.0 * k - 25.0
+        shots.append((f"hammer head-on {k}", _polar(0.060, deg2, -0.01), -v * _tangential(deg2)))
+        shots.append((f"hammer tip {k}", _polar(0.0775, deg, 0.0), np.zeros(3)))
+    names = [s[0] for s in shots]
+    pos = np.array([s[1] for s in shots])
+    vel = np.array([s[2] for s in shots])
+
+    root = load_root_model()
+    sim = Simulation(root.material_table(), gravity=(0, 0, -9.81))
+    rho = float(root.specimen["bulk_density_kg_m3"]) / float(root.specimen["solid_fraction"])
+    sim.add_particles(pos, R_EL, "astragalus", density_kg_m3=rho, velocities=vel)
+    rotor = parts.add_walls(sim, "steel")
+    sim.set_wall_motion(rotor, angular_velocity_rad_s=(0.0, omega, 0.0))
+    assert not parts.outside(sim.pos).any()
+    assert not parts.inside_solids(sim.pos).any()
+    sim.set_time_step(None, impact_speed_m_s=2.5 * v)
+    v0 = sim.vel.copy()
+    hit = np.zeros(len(names), bool)
+    max_overlap = 0.0
+    w = sim.wall(rotor).index
+    n_rounds = int(math.ceil(0.4 * 2 * math.pi / omega / (200 * sim.dt)))  # 0.4 revolutions
+    for _ in range(n_rounds):
+        sim.run(200, chunk_steps=200)
+        out = parts.outside(sim.pos)
+        inside = parts.inside_solids(sim.pos, sim.wall_R[w], sim.wall_origin[w])
+        bad = np.flatnonzero(out | inside)
+        assert bad.size == 0, f"elements through a wall: {[names[i] for i in bad]}"
+        rho_c = np.hypot(sim.pos[:, 0], sim.pos[:, 2])
+        max_overlap = max(max_overlap, float(np.max(rho_c + R_EL - parts.chamber_radius_m)) / R_EL)
+        sp = np.linalg.norm(sim.vel - v0, axis=1)
+        hit |= sp > 0.3 * v
+    assert hit.all(), f"never hit anything: {[names[i] for i in np.flatnonzero(~hit)]}"
+    # the deepest overlap with the chamber wall stays a fraction of the radius
+    assert max_overlap < 0.6
