@@ -57,7 +57,9 @@ STORE_VERSION = 1
 KEY_DIGITS = 12  # significant digits of every float in the inputs (and in what is run)
 
 # the model sources whose content is the code version of a compression run
-MODEL_SOURCES = ("model/engine", "model/laws", "model/scenarios", "model/materials.py",
+# (only what a compression run executes: editing the mill scenario must not void the store)
+MODEL_SOURCES = ("model/engine", "model/laws", "model/scenarios/specimen.py",
+                 "model/scenarios/uniaxial_compression.py", "model/materials.py",
                  "model/validation.py", "model/parameters/__init__.py")
 SYNTHETIC_VERSION = "synthetic-1"
 
