@@ -423,6 +423,15 @@ def _worker_init(threads):
     _set_threads(threads)
 
 
+def _openmp_started():
+    """Has this process launched numba's parallel threads (then fork is unsafe)?"""
+    try:
+        from numba.np.ufunc import parallel
+        return bool(getattr(parallel, "_is_initialized", False))
+    except Exception:  # pragma: no cover
+        return True
+
+
 class LocalPoolExecutor(BaseExecutor):
     """Process pool (fork context), ``workers`` processes, ``threads`` numba threads each."""
 
@@ -440,7 +449,10 @@ class LocalPoolExecutor(BaseExecutor):
         if self._pool is None:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("fork"),
+            # fork is only safe while this process has not started numba's (GNU OpenMP)
+            # threads; after that a forked child aborts, so fork from a clean server process
+            ctx = "forkserver" if _openmp_started() else "fork"
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(ctx),
                                              initializer=_worker_init, initargs=(self.threads,))
         return self._pool
 
