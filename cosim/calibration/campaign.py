@@ -186,6 +186,7 @@ class CampaignConfig:
     steps_to_target: int = 4
     max_ascent_steps: int = 12
     ascent_patience: int = 2          # stop when this many steps in a row are worse than the best
+    ascent_seeds: int = 1             # each ascent step (and the PB centre) on this many seeds, mean
     ascent_batch: int = 0             # 0: the executor's slots (does not change the result)
     bbd_min_half_range: float = 0.25
     bbd_seeds: str = "cycle"          # cycle | common (edge runs all on ``seed``)
@@ -325,6 +326,27 @@ class Campaign:
             df[k] = v
         return df
 
+    def ascent_seeds(self) -> list[int]:
+        return [self.cfg.seed + i for i in range(max(1, int(self.cfg.ascent_seeds)))]
+
+    def _mean_table(self, rows, groups, seeds) -> pd.DataFrame:
+        """Like :meth:`_table` for runs repeated on several seeds: responses are the means."""
+        if len(seeds) == 1:
+            return self._table(rows, [g[0] for g in groups], seeds * len(rows))
+        df = pd.DataFrame(rows).reset_index(drop=True)
+        df["seed"] = f"{seeds[0]}-{seeds[-1]}"
+        for resp in RESPONSES:
+            df[resp] = [float(np.mean([r["result"][resp] for r in g])) if all(self._ok(r) for r in g) else np.nan
+                        for g in groups]
+        df["error"] = [combined_error(a, b, self.targets) if np.isfinite(a) and np.isfinite(b) else np.inf
+                       for a, b in zip(df["F_R"], df["L"])]
+        df["broken_fraction"] = [float(np.mean([r["result"].get("broken_fraction", np.nan) for r in g]))
+                                 if all(self._ok(r) for r in g) else np.nan for g in groups]
+        df["quasi_static_warnings"] = [sum(len(r["result"].get("warnings", [])) for r in g if self._ok(r))
+                                       for g in groups]
+        df["key"] = [g[0]["key"] for g in groups]
+        return df
+
     # ---------------------------------------------------------------- stage 1
     def screening(self) -> dict:
         cfg = self.cfg
@@ -333,11 +355,14 @@ class Campaign:
         rows = [dict(zip(FACTORS, (float(row[f]) for f in FACTORS))) for _, row in nat.iterrows()]
         seeds = [cfg.seed] * len(rows)
         centre = {f.name: f.centre for f in self.pb_factors}
-        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs + the centre point")
-        # the centre point (same seed) measures the curvature and is the origin of the ascent
-        recs = self.evaluate(rows + [centre], seeds + [cfg.seed], "screening", "1/4 Plackett-Burman")
+        n_a = self.ascent_seeds()
+        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs + the centre point"
+                 + (f" on {len(n_a)} seeds" if len(n_a) > 1 else ""))
+        # the centre point (same seed(s) as the ascent) measures the curvature and is the
+        # origin of the ascent
+        recs = self.evaluate(rows + [centre] * len(n_a), seeds + n_a, "screening", "1/4 Plackett-Burman")
         self._require_ok(recs, "Plackett-Burman screening")
-        crec, recs = recs[-1], recs[:-1]
+        crecs, recs = recs[len(rows):], recs[:len(rows)]
         table = self._table(rows, recs, seeds)
         table.insert(0, "run", np.arange(1, len(rows) + 1))
         data = table.copy()
@@ -363,8 +388,8 @@ class Campaign:
             chosen += extra
         chosen = [f for f in FACTORS if f in chosen]
         fixed = {f: self.pb_factors[FACTORS.index(f)].centre for f in FACTORS if f not in chosen}
-        cvals = {r: float(crec["result"][r]) for r in RESPONSES}
-        centre_info = dict(natural=centre, key=crec["key"], values=cvals,
+        cvals = {r: float(np.mean([c["result"][r] for c in crecs])) for r in RESPONSES}
+        centre_info = dict(natural=centre, key=crecs[0]["key"], values=cvals, seeds=n_a,
                            error=combined_error(cvals["F_R"], cvals["L"], self.targets),
                            curvature={r: cvals[r] - float(table[r].mean()) for r in RESPONSES})
         return dict(design=design, table=table, analyses=analyses, p=p, significant=significant,
@@ -390,7 +415,7 @@ class Campaign:
         path = steepest_ascent_path({f: float(v) for f, v in zip(chosen, dx)}, facs,
                                     step_coded=step, steps=cfg.max_ascent_steps, fixed=fixed)
         step_nat = dict(path.attrs["step_natural"])
-        batch = cfg.ascent_batch or max(1, getattr(self.ex, "slots", 1))
+        batch = cfg.ascent_batch or max(1, getattr(self.ex, "slots", 1) // len(self.ascent_seeds()))
         errors, recs_by_step, stop_reason = {}, {}, None
         best = 0
         s = 0
@@ -412,15 +437,17 @@ class Campaign:
                 stop_reason = (f"step {s} would leave the physical limits ({', '.join(outside[s])})"
                                if s in outside else f"end of the path ({last} steps) without the error turning up")
                 break
-            recs = self.evaluate([n for _, n in todo], [cfg.seed] * len(todo), "ascent",
+            aseeds = self.ascent_seeds()
+            recs = self.evaluate([n for _, n in todo for _ in aseeds], aseeds * len(todo), "ascent",
                                  f"2/4 ascent steps {todo[0][0]}-{todo[-1][0]}")
-            for (t, _), rec in zip(todo, recs):
-                recs_by_step[t] = rec
+            for i, (t, _) in enumerate(todo):
+                recs_by_step[t] = recs[i * len(aseeds):(i + 1) * len(aseeds)]
             # decide in step order, using only what the order up to each step shows
             while s in recs_by_step:
-                rec = recs_by_step[s]
-                e = combined_error(rec["result"]["F_R"], rec["result"]["L"], self.targets) \
-                    if self._ok(rec) else math.inf
+                grp = recs_by_step[s]
+                e = combined_error(np.mean([r["result"]["F_R"] for r in grp]),
+                                   np.mean([r["result"]["L"] for r in grp]), self.targets) \
+                    if all(self._ok(r) for r in grp) else math.inf
                 errors[s] = e
                 if e < errors[best]:
                     best = s
@@ -432,8 +459,7 @@ class Campaign:
         n_eval = max(errors) + 1
         steps = list(range(n_eval))
         rows = [{f: float(path.loc[path.step == t].iloc[0][f]) for f in FACTORS} for t in steps]
-        recs = [recs_by_step[t] for t in steps]
-        table = self._table(rows, recs, [cfg.seed] * len(steps))
+        table = self._mean_table(rows, [recs_by_step[t] for t in steps], self.ascent_seeds())
         table.insert(0, "step", steps)
         for f in chosen:
             table.insert(1 + chosen.index(f), f"{f}_coded", path.set_index("step").loc[steps, f"{f}_coded"].to_numpy())
@@ -443,7 +469,7 @@ class Campaign:
         table["F_R_linear"] = pred["F_R"]
         table["L_linear"] = pred["L"]
         # the computed steps beyond the decision (batching) are not part of the result
-        self.used["ascent"] = [recs_by_step[t]["key"] for t in steps]
+        self.used["ascent"] = [r["key"] for t in steps for r in recs_by_step[t]]
         return dict(direction=dict(zip(chosen, dx.tolist())), J=J.tolist(), y0=y0.tolist(),
                     step_coded=step, step_natural=step_nat, base=path.attrs["base"], path=path,
                     table=table, best=best, best_row=rows[best], stop_reason=stop_reason,
@@ -721,6 +747,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                     help="specimen and resolution: paper 14 x 37.5 mm (6505 spheres), quick 7 x 15 mm "
                          "(~650), tiny 5 x 10 mm (~220); all r = 0.5 mm (default paper)")
+    ap.add_argument("--quick", action="store_const", const="quick", dest="preset",
+                    help="same as --preset quick")
     ap.add_argument("--diameter", type=float, help="specimen diameter, m (overrides the preset)")
     ap.add_argument("--length", type=float, help="specimen length, m (overrides the preset)")
     ap.add_argument("--radius", "--resolution", type=float, dest="radius",
@@ -748,6 +776,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-ascent-steps", type=int, default=12, help="default %(default)s")
     ap.add_argument("--ascent-patience", type=int, default=2,
                     help="stop the ascent when this many steps in a row are worse than the best (default %(default)s)")
+    ap.add_argument("--ascent-seeds", type=int, default=1,
+                    help="run each ascent step (and the screening centre) on this many packing seeds and "
+                         "follow the mean (default %(default)s; more is robust against a jittery specimen)")
     ap.add_argument("--centre-points", type=int, default=5, help="Box-Behnken centre replicates (seeds) (default %(default)s)")
     ap.add_argument("--bbd-seeds", choices=("cycle", "common"), default="cycle",
                     help="packing seeds of the Box-Behnken edge runs: cycle through the centre-point seeds "
@@ -776,7 +807,7 @@ def config_from_args(a) -> CampaignConfig:
         preset=a.preset, speed_m_s=a.speed, seed=a.seed, runner=a.runner, base_model=a.base_model,
         levels_file=a.levels, alpha=a.alpha, max_bbd_factors=a.max_bbd_factors,
         steps_to_target=a.steps_to_target, max_ascent_steps=a.max_ascent_steps,
-        ascent_patience=a.ascent_patience,
+        ascent_patience=a.ascent_patience, ascent_seeds=a.ascent_seeds,
         centre_points=a.centre_points, bbd_seeds=a.bbd_seeds, verify_seeds=a.verify_seeds, refine=a.refine,
         tol_percent=_parse_pairs(a.tol, "--tol"),
         write_params="" if a.no_write_params else a.write_params, figures=not a.no_figures, **spec)

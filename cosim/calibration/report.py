@@ -256,7 +256,7 @@ def build_report(res: dict) -> str:
     add(md_table(_design_cols(pb["table"], FACTORS, ("broken_fraction", "quasi_static_warnings")), FMT))
     add("")
     c = pb["centre"]
-    add("Centre point (same seed; the origin of the ascent): " + ", ".join(
+    add(f"Centre point (seed(s) {', '.join(map(str, c['seeds']))}; the origin of the ascent): " + ", ".join(
         f"{r} = {c['values'][r]:.5g} (centre - mean of the corners: {c['curvature'][r]:+.4g})" for r in RESPONSES)
         + f", error {c['error']:.4f}.")
     add("")
