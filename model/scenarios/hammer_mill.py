@@ -126,7 +126,7 @@ class MillSettings:
     seed: int = 0
     dt_s: float = None
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
-    threads: int = None
+    threads: int = None                  # None: the engine's choice (1 below 3000 particles)
     progress: bool = False
     track_energy: bool = False
     geometry_file: str = None
@@ -302,14 +302,23 @@ def packing_digest(radius_m, solid_fraction, seed=0):
                 seed=seed).meta["digest"]
 
 
+def compression_settings_digest(seed=0):
+    """Digest of the compression test's default settings (they define the check)."""
+    from model.scenarios.uniaxial_compression import CompressionSettings
+    d = asdict(CompressionSettings(seed=seed))
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
 def _entry_key(root, element_radius_m, seed=0):
     return dict(root_hash=root_hash(root), element_radius_m=float(element_radius_m), seed=seed,
-                packing=packing_digest(element_radius_m, float(root.specimen["solid_fraction"]), seed))
+                packing=packing_digest(element_radius_m, float(root.specimen["solid_fraction"]), seed),
+                compression_settings=compression_settings_digest(seed))
 
 
 def _same(e, key):
     return (e.get("root_hash") == key["root_hash"] and e.get("seed") == key["seed"] and
             e.get("packing") == key["packing"] and
+            e.get("compression_settings") == key["compression_settings"] and
             math.isclose(e["element_radius_m"], key["element_radius_m"], rel_tol=1e-9))
 
 
@@ -557,9 +566,6 @@ class HammerMill:
         r_el = element_radius(root, s)
         self.parts = build_parts(geom, r_el)
         self.due, self.m_segment_nominal = feed_plan(s, root, self.parts, self.knots)
-        if s.threads:
-            import numba
-            numba.set_num_threads(int(s.threads))
         self.root_el, self.resolution = resolution_model(root, r_el, s.resolution_correction, self.log)
         self.r_el = r_el
         self._build()
@@ -587,6 +593,9 @@ class HammerMill:
         ke_limit = 50.0 * 0.5 * m_all * max(2 * v_tip_max, 5.0) ** 2
         sim = Simulation(mt, gravity=(0.0, 0.0, -9.81), ke_limit_J=ke_limit, check_every=100,
                          track_energy=s.track_energy, skin_ratio=s.skin_ratio)
+        if s.threads:  # else the engine's rule: one thread below 3000 active particles
+            import numba
+            sim.threads = min(int(s.threads), numba.config.NUMBA_NUM_THREADS)
         bp = root.bond_parameters()
         gap = float(spec["bond_gap_ratio"])
         self.seg_range = []
