@@ -41,13 +41,15 @@ def main(argv=None):
     summary = dict(root_model=root.name, compression=dict(F_R_N=res.F_R_N, L_mm=res.L_mm,
                                                           error_F_R=eF, error_L=eL))
     if not a.skip_mill:
-        try:
-            from cosim.studies import mill_main_step
-        except ImportError:
-            mill_main_step = None
-        if mill_main_step is not None:
-            print("2/2 hammer mill batch run ...")
-            summary["mill"] = mill_main_step.run(root, out / "mill")
+        from cosim.studies import mill_sweep
+        print("2/2 hammer mill: short batch run at 2840 r/min with the same root ...")
+        t = time.time()
+        m = mill_sweep.run(root, out / "mill")
+        f = m["final"]
+        print(f"   t = {f['time_s']:.3f} s: eta = {f['eta']:.4f}, shaft power = {f['power_W']:.1f} W, "
+              f"intact bonds {f['intact_bond_fraction']:.1%}; real-time factor "
+              f"{m['real_time_factor']:.0f} ({time.time() - t:.0f} s); outputs in {out / 'mill'}")
+        summary["mill"] = m
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     print(f"summary: {out / 'summary.json'}")
     return 0
