@@ -21,9 +21,10 @@ def _one(job):
     numba.set_num_threads(1)
     from model.parameters import load_root_model
     from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
-    params, name, value, geom = job
+    params, name, value, geom, out = job
     root = load_root_model(params).with_bond(**{name: value})
-    r = run_compression_test(root, CompressionSettings(**geom))
+    r = run_compression_test(root, CompressionSettings(**geom, vtk_every_m=1e-3),
+                             Path(out) / f"{name}_{value:.4g}")
     return dict(value=value, F_R_N=r.F_R_N, L_mm=r.L_mm, broken_bonds=r.broken_bonds,
                 wall_s=r.wall_time_s, warnings="; ".join(r.warnings))
 
@@ -61,7 +62,7 @@ def main(argv=None):
     geom = dict(diameter_m=a.diameter, length_m=a.length)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(a.params, a.param, v, geom) for v in vals]
+    jobs = [(a.params, a.param, v, geom, str(out)) for v in vals]
     with ProcessPoolExecutor(a.workers, mp_context=mp.get_context("spawn")) as ex:
         rows = list(ex.map(_one, jobs))
     with open(out / "sweep.csv", "w", newline="") as f:
