@@ -59,8 +59,8 @@ def plot_run(out_dir, title=None):
     fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     ax = axs[0, 0]
     _stage_spans(ax, t, s["stage"])
-    ax.plot(t, 100 * s["eta"], lw=1.6, label="eta (powder / fed)")
-    ax.plot(t, 100 * s["eta_discharged"], lw=1.0, ls="--", label="discharged / fed")
+    ax.plot(t, 100 * s["eta"], lw=1.6, label="eta = powder / m0")
+    ax.plot(t, 100 * s["eta_discharged"], lw=1.0, ls="--", label="discharged powder / m0")
     ax.set_ylabel("breakage rate (%)")
     ax.legend(fontsize=7, loc="upper left")
     ax = axs[0, 1]

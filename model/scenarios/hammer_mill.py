@@ -502,8 +502,11 @@ def _screen_mesh_hits(pos, radius, active, tri, lo, hi, capture_ratio):
 
 @njit(cache=True)
 def _small_fragments(cands, nmax, adj_start, adj_nbr, adj_bond, bond_intact, active, done):
-    """Members of the fragments (intact-bond components) of the candidates that have at
-    most nmax elements; ``done`` marks visited particles (reset on return)."""
+    """Members (and the candidate number of their fragment) of the fragments (intact-bond
+    components) of the candidates that have at most nmax elements. ``done`` (int64, zero)
+    labels the particles visited by each search and is reset on return. A search that
+    reaches a particle labelled by an earlier search is in that search's component, which
+    was left unfinished because it was too big: so this one is too big as well."""
     out = np.empty(cands.shape[0] * nmax, np.int64)
     frag = np.empty(cands.shape[0] * nmax, np.int64)
     m = 0
@@ -512,10 +515,11 @@ def _small_fragments(cands, nmax, adj_start, adj_nbr, adj_bond, bond_intact, act
     nt = 0
     for c in range(cands.shape[0]):
         i0 = cands[c]
-        if done[i0]:
+        if done[i0] != 0:
             continue
+        label = c + 1
         queue[0] = i0
-        done[i0] = 1
+        done[i0] = label
         touched[nt] = i0
         nt += 1
         q = 1
@@ -528,12 +532,12 @@ def _small_fragments(cands, nmax, adj_start, adj_nbr, adj_bond, bond_intact, act
                 if bond_intact[adj_bond[e]] == 0:
                     continue
                 j = adj_nbr[e]
-                if done[j]:
+                if done[j] == label:
                     continue
-                if q >= nmax:
+                if done[j] != 0 or q >= nmax:
                     big = True
                     break
-                done[j] = 1
+                done[j] = label
                 touched[nt] = j
                 nt += 1
                 queue[q] = j
@@ -636,7 +640,7 @@ class HammerMill:
         self.adj_nbr = np.concatenate([bj, bi])[order]
         self.adj_bond = np.concatenate([np.arange(len(bi)), np.arange(len(bi))])[order]
         self.adj_start = np.searchsorted(src[order], np.arange(n + 1)).astype(np.int64)
-        self._done = np.zeros(n, np.uint8)
+        self._done = np.zeros(n, np.int64)
         # state
         self.fed = np.zeros(n_seg, bool)
         self.fed_time = np.full(n_seg, np.nan)

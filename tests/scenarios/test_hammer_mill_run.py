@@ -150,3 +150,69 @@ def test_speed_schedule_is_followed():
     assert rpm_at(knots, 1.0) == pytest.approx(2000.0)
     knots = speed_schedule(MillSettings(rotor_speed_rpm=1234.0))
     assert rpm_at(knots, 5.0) == 1234.0
+
+
+def test_mill_from_stl_parts_runs_and_its_screen_passes_powder(tmp_path):
+    from model.geometry.mesh import write_stl
+    from model.scenarios.hammer_mill import HammerMill
+    from model.scenarios.mill_geometry import build_parts, load_mill_geometry, box_mesh
+    par = build_parts(load_mill_geometry(), 1.5e-3)
+    rotor = write_stl(tmp_path / "rotor.stl", par.rotor_mesh)
+    ring = write_stl(tmp_path / "ring.stl", par.teeth_mesh)
+    # a flat screen plate (thin solid) at the bottom, 80 mm below the shaft
+    screen = write_stl(tmp_path / "screen.stl",
+                       box_mesh((-0.04, -0.026, -0.083), (0.04, 0.026, -0.080), 0.005))
+    changes = {"rotor.stl": str(rotor), "rotor.stl_units": "m", "toothed_ring.stl": str(ring),
+               "toothed_ring.stl_units": "m", "screen.stl": str(screen), "screen.stl_units": "m",
+               "inlet.center_m": par.inlet_center_m.tolist()}
+    s = MillSettings(duration_s=0.003, n_segments=1, resolution_correction="none",
+                     output_every_s=0.001, geometry_changes=changes)
+    with pytest.warns(RuntimeWarning):
+        mill = HammerMill(None, s)
+    assert mill.parts.rotor_max_radius_m == pytest.approx(par.rotor_max_radius_m, rel=1e-6)
+    mill.advance(0.003)
+    led = mill.ledger()
+    assert led["n_escaped"] == 0 and led["n_fed"] == led["n_chamber"] + led["n_discharged"]
+    assert mill.energy_J > 0  # the STL hammers struck the segment
+    sim = mill.sim
+    i = np.flatnonzero(sim.active)[0]
+    e = np.arange(mill.adj_start[i], mill.adj_start[i + 1])
+    sim.bond_intact[mill.adj_bond[e]] = 0
+    sim.pos[i] = [0.0, 0.0, -0.080 + 1.2 * sim.radius[i]]  # just above the plate
+    assert mill._discharge() == 1 and mill.discharged[i]
+
+
+def _graph(n, bonds):
+    bi = np.array([b[0] for b in bonds], np.int64)
+    bj = np.array([b[1] for b in bonds], np.int64)
+    src = np.concatenate([bi, bj])
+    order = np.argsort(src, kind="stable")
+    nbr = np.concatenate([bj, bi])[order]
+    bid = np.concatenate([np.arange(len(bi)), np.arange(len(bi))])[order]
+    start = np.searchsorted(src[order], np.arange(n + 1)).astype(np.int64)
+    return start, nbr, bid
+
+
+@pytest.mark.parametrize("nmax, cands, expected", [
+    (1, [0, 2], []),             # both ends of the chain 0-1-2: a fragment of 3, not powder
+    (1, [3], [3]),               # single element
+    (2, [4], [4, 5]),            # pair 4-5 is powder at N = 2 ...
+    (1, [4, 5], []),             # ... but not at N = 1
+    (2, [0, 1, 2, 3, 4], [3, 4, 5]),
+    (3, [2, 0], [0, 1, 2]),
+])
+def test_powder_fragments_are_whole_components_of_at_most_n_elements(nmax, cands, expected):
+    from model.scenarios.hammer_mill import _small_fragments
+    # components: chain 0-1-2, single 3, pair 4-5, chain 6-7-8-9
+    start, nbr, bid = _graph(10, [(0, 1), (1, 2), (4, 5), (6, 7), (7, 8), (8, 9)])
+    intact = np.ones(6, np.uint8)
+    done = np.zeros(10, np.int64)
+    members, frag = _small_fragments(np.array(cands, np.int64), nmax, start, nbr, bid, intact,
+                                     np.ones(10, np.uint8), done)
+    assert sorted(members.tolist()) == expected
+    assert not done.any()
+    # a broken bond splits the chain: 0 alone is powder at N = 1
+    intact[0] = 0
+    members, _ = _small_fragments(np.array([0, 2], np.int64), 1, start, nbr, bid, intact,
+                                  np.ones(10, np.uint8), done)
+    assert members.tolist() == [0]
