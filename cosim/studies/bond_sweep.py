@@ -3,7 +3,8 @@
     python -m cosim.studies.bond_sweep --param critical_shear_stress_Pa \
         --values 4e6,5e6,6e6,7e6,8e6 --out runs/sweep_tau [--diameter 14e-3 --length 37.5e-3]
 
-Writes sweep.csv (value, F_R_N, L_mm, broken_bonds, wall_s) and sweep.png. Runs go to a
+Writes sweep.csv (value, F_R_N, L_mm, broken_bonds, wall_s) and sweep.png; a value whose
+run folder holds a result.json is not run again (an interrupted sweep resumes). Runs go to a
 process pool (spawn: safe with numba's OpenMP threads), one numba thread per worker.
 """
 import argparse
@@ -21,10 +22,17 @@ def _one(job):
     numba.set_num_threads(1)
     from model.parameters import load_root_model
     from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
+    import json
     params, name, value, geom, out = job
+    run_dir = Path(out) / f"{name}_{value:.4g}"
+    done = run_dir / "result.json"
+    if done.exists():  # finished before: a rerun of the sweep resumes
+        d = json.loads(done.read_text())
+        return dict(value=value, F_R_N=d["F_R_N"], L_mm=d["L_mm"],
+                    broken_bonds=d["broken_bonds"], wall_s=d["wall_time_s"],
+                    warnings="; ".join(d.get("warnings", [])))
     root = load_root_model(params).with_bond(**{name: value})
-    r = run_compression_test(root, CompressionSettings(**geom, vtk_every_m=1e-3),
-                             Path(out) / f"{name}_{value:.4g}")
+    r = run_compression_test(root, CompressionSettings(**geom, vtk_every_m=1e-3), run_dir)
     return dict(value=value, F_R_N=r.F_R_N, L_mm=r.L_mm, broken_bonds=r.broken_bonds,
                 wall_s=r.wall_time_s, warnings="; ".join(r.warnings))
 

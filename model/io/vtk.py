@@ -299,7 +299,9 @@ class PvdCollection:
 
         A relative ``file_path`` is taken relative to the current working
         directory (as ``open`` would); the .pvd stores it relative to its own folder.
-        Raises ValueError for a non-finite time or a repeated ``(time_s, part)``.
+        A repeated ``(time_s, part)`` replaces the earlier entry (a snapshot written again
+        at the same time, e.g. the final state of a run that stopped on a snapshot time,
+        supersedes it). Raises ValueError for a non-finite time.
         """
         t = float(time_s)
         if not math.isfinite(t):
@@ -307,11 +309,7 @@ class PvdCollection:
         if int(part) != part or part < 0:
             raise ValueError(f"part must be a non-negative integer, got {part!r}")
         part = int(part)
-        for t0, p0, f0 in self._entries:
-            if t0 == t and p0 == part:
-                raise ValueError(
-                    f"time {t!r} s, part {part} is already in '{self.path}' (file '{f0}')"
-                )
+        self._entries = [e for e in self._entries if not (e[0] == t and e[1] == part)]
         self._entries.append((t, part, os.path.abspath(file_path)))
 
     @property

@@ -168,8 +168,8 @@ def test_pvd_parts_duplicates_and_errors(tmp_path):
     pvd.add(0.5, tmp_path / "b.vtu", part=1)
     pvd.add(0.5, tmp_path / "a.vtu", part=0)
     pvd.add(0.1, tmp_path / "sub" / "c.vtu")
-    with pytest.raises(ValueError, match="already in"):
-        pvd.add(0.5, tmp_path / "d.vtu", part=1)
+    pvd.add(0.5, tmp_path / "d.vtu", part=1)   # replaces b.vtu: same time and part
+    pvd.add(0.5, tmp_path / "b.vtu", part=1)   # and back
     with pytest.raises(ValueError, match="finite"):
         pvd.add(float("nan"), tmp_path / "e.vtu")
     ds = ET.parse(pvd.save()).getroot().findall("Collection/DataSet")
