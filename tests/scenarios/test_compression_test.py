@@ -171,3 +171,28 @@ def test_command_line_prints_F_R_and_L(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "model.scenarios.uniaxial_compression",
                           "--out", str(out), "--speed", "-1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "platen_speed_m_s" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_packing_fills_an_stl_defined_shape(tmp_path):
+    """The builder packs any closed mesh (here a box written to and read from STL)."""
+    from model.geometry.mesh import read_stl, write_stl
+    from model.geometry.primitives import box
+    from model.scenarios.specimen import MeshShape
+    f = tmp_path / "slice.stl"
+    write_stl(f, box((0, 0, 0), (6e-3, 6e-3, 4e-3)), binary=False)
+    shape = MeshShape(read_stl(f, require_closed=True))
+    p = pack(shape, 0.5e-3, 0.55, seed=3, use_cache=False)
+    assert p.n > 50 and 0.45 < p.solid_fraction <= 0.55
+    lo, hi = np.array([0, 0, 0]), np.array([6e-3, 6e-3, 4e-3])
+    assert np.all(p.positions_m - p.radii_m[:, None] >= lo - 0.05 * 0.5e-3)
+    assert np.all(p.positions_m + p.radii_m[:, None] <= hi + 0.05 * 0.5e-3)
+
+
+def test_radial_loading_compresses_across_a_diameter(root, small_run):
+    r = run_compression_test(root, CompressionSettings(**SMALL, seed=1, loading="radial"))
+    assert r.settings["loading"] == "radial"
+    assert r.F_R_N > 0 and r.broken_bonds > 0
+    assert 0 < r.L_mm < 5.0                    # platen travel below the 5 mm diameter
+    assert r.L_mm < small_run.L_mm            # less material between the platens than axially
+    k = int(np.argmax(r.curve["force_upper_N"]))
+    assert abs(r.curve["force_upper_N"][k] - r.curve["force_lower_N"][k]) < 0.05 * r.F_R_N
