@@ -95,6 +95,11 @@ DEFAULT_ELEMENT_RADIUS_M = 1.5e-3
 MAX_TIP_SPEED_M_S = 120.0
 CORRECTIONS_FILE = PARAMS_DIR / "coarse_grain_corrections.json"
 COMPRESSION_TOLERANCE = 0.05
+# Packings of a segment at the coarse resolution: the correction is fitted to their mean
+# response, and the batch's segments cycle through them (few elements across a 14 mm segment
+# make the compression response scatter from packing to packing).
+PACKING_SEEDS = (0, 1, 2, 3)
+REFERENCE_SEEDS = (0,)
 CHAMBER_FILL_LIMIT = 0.3  # holdup: at most this share of the free chamber volume, bulk density
 J_PER_KG_PER_KWH_PER_T = 3600.0
 
@@ -287,9 +292,10 @@ def _read_corrections():
     return dict(meta=dict(
         description="Coarse-graining corrections of the root model's bond parameters, found by "
                     "model.scenarios.hammer_mill.calibrate_resolution: the compression test "
-                    "(model.scenarios.uniaxial_compression, default settings, seed 0) at the "
-                    "coarse element radius against the same test at the root model's own "
-                    "radius.",
+                    "(model.scenarios.uniaxial_compression, default settings) at the coarse "
+                    "element radius, mean over the packings 'seeds' (the mill's segments use "
+                    "the same packings), against the same test at the root model's own radius "
+                    "(packing seed 0).",
         rule="S_n' = S_n / s * stiffness_factor, S_s' = S_s / s * stiffness_factor, "
              "R_B' = s R_B, sigma_c' = sigma_c * strength_factor, tau_c' = tau_c * "
              "strength_factor, s = r' / r; bulk density unchanged"), entries=[])
@@ -297,33 +303,35 @@ def _read_corrections():
 
 def packing_digest(radius_m, solid_fraction, seed=0):
     """Digest of the segment packing at this radius (its cache key: the packing algorithm's
-    version and all inputs); corrections are only valid for the packing they were made on."""
+    version and all inputs); corrections are only valid for the packings they were made on."""
     return pack(CylinderShape(SEGMENT_DIAMETER_M, SEGMENT_LENGTH_M), radius_m, solid_fraction,
                 seed=seed).meta["digest"]
 
 
-def compression_settings_digest(seed=0):
+def compression_settings_digest():
     """Digest of the compression test's default settings (they define the check)."""
     from model.scenarios.uniaxial_compression import CompressionSettings
-    d = asdict(CompressionSettings(seed=seed))
+    d = asdict(CompressionSettings())
+    d.pop("seed", None)
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _entry_key(root, element_radius_m, seed=0):
-    return dict(root_hash=root_hash(root), element_radius_m=float(element_radius_m), seed=seed,
-                packing=packing_digest(element_radius_m, float(root.specimen["solid_fraction"]), seed),
-                compression_settings=compression_settings_digest(seed))
+def _entry_key(root, element_radius_m, seeds):
+    phi = float(root.specimen["solid_fraction"])
+    return dict(root_hash=root_hash(root), element_radius_m=float(element_radius_m),
+                seeds=[int(x) for x in seeds],
+                packings=[packing_digest(element_radius_m, phi, k) for k in seeds],
+                compression_settings=compression_settings_digest())
 
 
 def _same(e, key):
-    return (e.get("root_hash") == key["root_hash"] and e.get("seed") == key["seed"] and
-            e.get("packing") == key["packing"] and
-            e.get("compression_settings") == key["compression_settings"] and
-            math.isclose(e["element_radius_m"], key["element_radius_m"], rel_tol=1e-9))
+    return all(e.get(k) == key[k] for k in ("root_hash", "seeds", "packings",
+                                            "compression_settings")) and \
+        math.isclose(e["element_radius_m"], key["element_radius_m"], rel_tol=1e-9)
 
 
-def find_correction(root: RootModel, element_radius_m, seed=0):
-    key = _entry_key(root, element_radius_m, seed)
+def find_correction(root: RootModel, element_radius_m, seeds=PACKING_SEEDS):
+    key = _entry_key(root, element_radius_m, seeds)
     for e in _read_corrections()["entries"]:
         if _same(e, key):
             return e
@@ -338,22 +346,24 @@ def _compression(root, seed=0):
     return res
 
 
-def reference_compression(root: RootModel, seed=0, recompute=False, log=print):
-    """F_R, L of the compression test at the root model's own resolution (cached in the
-    corrections file under the root model's content and the packing's digest)."""
+def reference_compression(root: RootModel, seeds=REFERENCE_SEEDS, recompute=False, log=print):
+    """Mean F_R, L of the compression test at the root model's own resolution over the
+    packings ``seeds`` (cached in the corrections file under the root model's content,
+    the packings' digests and the test's settings)."""
     r0 = float(root.specimen["particle_radius_m"])
-    key = _entry_key(root, r0, seed)
+    key = _entry_key(root, r0, seeds)
     d = _read_corrections()
-    refs = d.setdefault("references", [])
-    for e in refs:
+    for e in d.get("references", []):
         if _same(e, key) and not recompute:
             return e
     log(f"compression test of {root.name} at its own resolution r = {r0 * 1e3:g} mm (the "
         f"reference for coarse graining; minutes) ...")
     t = time.time()
-    res = _compression(root, seed)
-    ref = dict(key, root_model=root.name, F_R_N=res.F_R_N, L_mm=res.L_mm,
-               n_particles=res.n_particles, n_bonds=res.n_bonds,
+    runs = [_compression(root, k) for k in seeds]
+    ref = dict(key, root_model=root.name, F_R_N=float(np.mean([r.F_R_N for r in runs])),
+               L_mm=float(np.mean([r.L_mm for r in runs])),
+               per_seed=[dict(seed=k, F_R_N=r.F_R_N, L_mm=r.L_mm, n_particles=r.n_particles,
+                              n_bonds=r.n_bonds) for k, r in zip(seeds, runs)],
                wall_time_s=round(time.time() - t, 1), date=time.strftime("%Y-%m-%d"))
     if not recompute:
         d = _read_corrections()
@@ -368,12 +378,23 @@ def _write_corrections(d):
     tmp.replace(CORRECTIONS_FILE)
 
 
-def calibrate_resolution(root: RootModel, element_radius_m, tol=0.02, max_iter=8, seed=0,
-                         log=print, write=True):
-    """Compression test at r' with the scaling rule; if F_R or L is off by more than
-    ``tol``, secant (Broyden) iteration on (log strength_factor, log stiffness_factor)
-    to hit the reference F_R, L. Returns (and stores) the entry."""
-    ref = reference_compression(root, seed, log=log)
+def coarse_compression(root, element_radius_m, strength_factor, stiffness_factor,
+                       seeds=PACKING_SEEDS):
+    """Compression tests at r' (scaling rule x factors) on the packings ``seeds``:
+    (mean F_R N, mean L mm, per-seed list)."""
+    runs = [_compression(scaled_root(root, element_radius_m, strength_factor, stiffness_factor), k)
+            for k in seeds]
+    per = [dict(seed=k, F_R_N=r.F_R_N, L_mm=r.L_mm, n_particles=r.n_particles, n_bonds=r.n_bonds)
+           for k, r in zip(seeds, runs)]
+    return float(np.mean([r.F_R_N for r in runs])), float(np.mean([r.L_mm for r in runs])), per
+
+
+def calibrate_resolution(root: RootModel, element_radius_m, tol=0.02, max_iter=8,
+                         seeds=PACKING_SEEDS, log=print, write=True):
+    """Compression tests at r' with the scaling rule on the packings ``seeds``; if the mean
+    F_R or L is off the reference by more than ``tol``, secant (Broyden) iteration on
+    (log strength_factor, log stiffness_factor) to hit it. Returns (and stores) the entry."""
+    ref = reference_compression(root, log=log)
     target = np.log([ref["F_R_N"], ref["L_mm"]])
     x = np.zeros(2)  # log factors
     J = np.array([[1.0, 0.0], [1.0, -1.0]])  # F_R ~ a, L ~ a / b (elastic-brittle)
@@ -381,16 +402,16 @@ def calibrate_resolution(root: RootModel, element_radius_m, tol=0.02, max_iter=8
     best = None
     for it in range(max_iter):
         a, b = np.exp(x)
-        res = _compression(scaled_root(root, element_radius_m, a, b), seed)
-        y = np.log([res.F_R_N, res.L_mm]) - target
-        hist.append(dict(strength_factor=float(a), stiffness_factor=float(b), F_R_N=res.F_R_N,
-                         L_mm=res.L_mm, error_F_R=float(math.expm1(y[0])),
-                         error_L=float(math.expm1(y[1]))))
+        F, L, per = coarse_compression(root, element_radius_m, a, b, seeds)
+        y = np.log([F, L]) - target
+        hist.append(dict(strength_factor=float(a), stiffness_factor=float(b), F_R_N=F, L_mm=L,
+                         error_F_R=float(math.expm1(y[0])), error_L=float(math.expm1(y[1])),
+                         per_seed=per))
         log(f"  r' = {element_radius_m * 1e3:g} mm, strength x{a:.4f}, stiffness x{b:.4f}: "
-            f"F_R = {res.F_R_N:.1f} N ({math.expm1(y[0]):+.2%}), L = {res.L_mm:.3f} mm "
-            f"({math.expm1(y[1]):+.2%})")
+            f"mean of {len(seeds)} packings F_R = {F:.1f} N ({math.expm1(y[0]):+.2%}), "
+            f"L = {L:.3f} mm ({math.expm1(y[1]):+.2%})")
         if best is None or np.abs(y).max() < best[0]:
-            best = (np.abs(y).max(), a, b, res, it)
+            best = (np.abs(y).max(), a, b, hist[-1])
         if np.abs(y).max() < math.log1p(tol):
             break
         if it > 0:
@@ -404,16 +425,21 @@ def calibrate_resolution(root: RootModel, element_radius_m, tol=0.02, max_iter=8
             step = np.array([-y[0], 0.0])
         step = np.clip(step, -0.5, 0.5)
         x = x + step
-    err, a, b, res, it = best
-    key = _entry_key(root, element_radius_m, seed)
+    err, a, b, h = best
+    fr = np.array([q["F_R_N"] for q in h["per_seed"]])
+    lm = np.array([q["L_mm"] for q in h["per_seed"]])
+    key = _entry_key(root, element_radius_m, seeds)
     entry = dict(key, root_model=root.name,
                  coarse_grain=float(element_radius_m / float(root.specimen["particle_radius_m"])),
-                 reference=ref, uncorrected=hist[0], strength_factor=float(a),
-                 stiffness_factor=float(b), corrected=dict(F_R_N=res.F_R_N, L_mm=res.L_mm,
-                                                           n_particles=res.n_particles,
-                                                           n_bonds=res.n_bonds),
+                 reference=ref, uncorrected={k: v for k, v in hist[0].items()},
+                 strength_factor=float(a), stiffness_factor=float(b),
+                 corrected=dict(F_R_N=h["F_R_N"], L_mm=h["L_mm"],
+                                F_R_seed_std_N=float(fr.std(ddof=1)) if len(fr) > 1 else 0.0,
+                                L_seed_std_mm=float(lm.std(ddof=1)) if len(lm) > 1 else 0.0,
+                                per_seed=h["per_seed"]),
                  within_tolerance=bool(err < math.log1p(COMPRESSION_TOLERANCE)),
-                 iterations=hist, date=time.strftime("%Y-%m-%d"))
+                 iterations=[{k: v for k, v in q.items() if k != "per_seed"} for q in hist],
+                 date=time.strftime("%Y-%m-%d"))
     if write:
         d = _read_corrections()
         d["entries"] = [e for e in d["entries"] if not _same(e, key)] + [entry]
@@ -578,22 +604,29 @@ class HammerMill:
     def _build(self):
         s, root, parts = self.settings, self.root_el, self.parts
         spec = root.specimen
-        packing = pack(CylinderShape(SEGMENT_DIAMETER_M, SEGMENT_LENGTH_M), self.r_el,
-                       float(spec["solid_fraction"]), seed=s.seed)
-        self.packing = packing
-        rho_p = float(spec["bulk_density_kg_m3"]) / packing.solid_fraction
-        self.particle_density = rho_p
-        # template: centred, axis along the shaft (z -> y)
-        p = packing.positions_m - np.array([0.0, 0.0, 0.5 * SEGMENT_LENGTH_M])
+        # the packings the resolution correction was fitted on; segment k uses number
+        # (seed + k) mod 4, turned about its axis by a random angle and flipped at random
+        self.packings = [pack(CylinderShape(SEGMENT_DIAMETER_M, SEGMENT_LENGTH_M), self.r_el,
+                              float(spec["solid_fraction"]), seed=q) for q in PACKING_SEEDS]
+        self.packing = self.packings[0]
         z_to_y = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
-        tmpl = p @ z_to_y.T
-        self.template_extent = float(np.max(np.hypot(tmpl[:, 0], tmpl[:, 2]) + packing.radii_m))
-        self.template_half_length = float(np.max(np.abs(tmpl[:, 1]) + packing.radii_m))
+        tmpls, rhos = [], []
+        for pk in self.packings:
+            p = pk.positions_m - np.array([0.0, 0.0, 0.5 * SEGMENT_LENGTH_M])
+            tmpls.append(p @ z_to_y.T)  # centred, axis along the shaft (z -> y)
+            rhos.append(float(spec["bulk_density_kg_m3"]) / pk.solid_fraction)
+        self.template_extent = max(float(np.max(np.hypot(t[:, 0], t[:, 2]) + pk.radii_m))
+                                   for t, pk in zip(tmpls, self.packings))
+        self.template_half_length = max(float(np.max(np.abs(t[:, 1]) + pk.radii_m))
+                                        for t, pk in zip(tmpls, self.packings))
+        self.particle_density = float(np.mean(rhos))
+        rho_p = max(rhos)
+        packing = self.packing
         mt = root.material_table()
         rng = np.random.default_rng(s.seed)
         n_seg = len(self.due)
         v_tip_max = self.parts.rotor_max_radius_m * self.knots[1].max() * 2 * math.pi / 60
-        m_all = n_seg * rho_p * np.sum(4 / 3 * np.pi * packing.radii_m ** 3)
+        m_all = n_seg * rho_p * max(np.sum(4 / 3 * np.pi * pk.radii_m ** 3) for pk in self.packings)
         ke_limit = 50.0 * 0.5 * m_all * max(2 * v_tip_max, 5.0) ** 2
         sim = Simulation(mt, gravity=(0.0, 0.0, -9.81), ke_limit_J=ke_limit, check_every=100,
                          track_energy=s.track_energy, skin_ratio=s.skin_ratio)
@@ -604,14 +637,18 @@ class HammerMill:
         gap = float(spec["bond_gap_ratio"])
         self.seg_range = []
         self.templates = []
+        self.seg_packing = []
         for k in range(n_seg):
+            q = (s.seed + k) % len(self.packings)
             R = rotation_about_y(rng.uniform(0, 2 * np.pi))
             if rng.uniform() < 0.5:  # end-for-end flip
                 R = R @ np.diag([1.0, -1.0, -1.0])
-            local = tmpl @ R.T
+            local = tmpls[q] @ R.T
             self.templates.append(local)
+            self.seg_packing.append(PACKING_SEEDS[q])
             park = local + np.array([0.0, 0.0, -10.0 - 0.1 * k])
-            idx = sim.add_particles(park, packing.radii_m, "astragalus", density_kg_m3=rho_p)
+            idx = sim.add_particles(park, self.packings[q].radii_m, "astragalus",
+                                    density_kg_m3=rhos[q])
             sim.bond_touching(gap, bp, indices=idx)
             self.seg_range.append((int(idx[0]), int(idx[-1]) + 1))
         self.rotor_name = parts.add_walls(sim, "steel")
@@ -647,6 +684,7 @@ class HammerMill:
         self.discharged = np.zeros(n, bool)
         self.discharged_intact_bonds = 0
         self.discharged_fragment_sizes = []
+        self.discharged_fragment_masses = []
         self.next_seg = 0
         self.energy_J = 0.0
         self.omega = 0.0
@@ -702,11 +740,11 @@ class HammerMill:
     def _check_inlet(self):
         """The entry place must be free of the fixed walls (one-off check)."""
         c = self.parts.inlet_center_m
-        pos = self.templates[0] + c if self.templates else np.zeros((0, 3))
+        pos = np.concatenate([t + c for t in self.templates])
+        r = self.sim.radius[np.concatenate([np.arange(a, b) for a, b in self.seg_range])]
         if self.parts.outside(pos).any():
             raise ParameterError(f"the inlet entry point {c.tolist()} m does not leave room for a "
                                  f"segment inside the chamber")
-        r = self.packing.radii_m
         if self.parts.chamber_mesh is None:
             rho = np.hypot(pos[:, 0], pos[:, 2])
             if np.any(rho + r > self.parts.chamber_radius_m) or np.any(
@@ -761,7 +799,10 @@ class HammerMill:
                                          sim.bond_intact, sim.active, self._done)
         if members.size == 0:
             return 0
-        self.discharged_fragment_sizes.extend(np.bincount(frag)[np.unique(frag)].tolist())
+        uf = np.unique(frag)
+        self.discharged_fragment_sizes.extend(np.bincount(frag)[uf].tolist())
+        self.discharged_fragment_masses.extend(
+            np.bincount(frag, weights=sim.mass[members])[uf].tolist())
         # intact bonds inside the leaving fragments still count as intact material
         e = np.concatenate([np.arange(self.adj_start[i], self.adj_start[i + 1]) for i in members])
         bonds = np.unique(self.adj_bond[e])
@@ -899,7 +940,7 @@ class HammerMill:
         mass = list(masses[masses > 0])
         m_el = float(np.mean(self.sim.mass))
         sizes += self.discharged_fragment_sizes
-        mass += [m_el * k for k in self.discharged_fragment_sizes]
+        mass += self.discharged_fragment_masses
         sizes = np.asarray(sizes, float)
         mass = np.asarray(mass, float)
         top = max(1, int(self.seg_elements.max()))

@@ -1,6 +1,7 @@
 """Coarse graining of the root model for the mill: the scaling rule, and the compression
-test at the mill's default element size against the same test at the calibration's size
-(F_R and L within 5 %) with the stored correction."""
+test at the mill's default element size (mean over the 4 packings the mill's segments use)
+against the same test at the calibration's size (F_R and L within 5 %) with the stored
+correction."""
 import math
 import sys
 from pathlib import Path
@@ -50,11 +51,13 @@ def test_compression_at_the_default_element_size_within_5_percent():
         f"--element-radius {r}")
     ref = e["reference"]
     assert ref["element_radius_m"] == root.specimen["particle_radius_m"]
-    res = hm._compression(hm.scaled_root(root, r, e["strength_factor"], e["stiffness_factor"]))
-    assert abs(res.F_R_N / ref["F_R_N"] - 1) < hm.COMPRESSION_TOLERANCE
-    assert abs(res.L_mm / ref["L_mm"] - 1) < hm.COMPRESSION_TOLERANCE
+    # mean over the packings the mill's segments are made of
+    F, L, per = hm.coarse_compression(root, r, e["strength_factor"], e["stiffness_factor"])
+    assert abs(F / ref["F_R_N"] - 1) < hm.COMPRESSION_TOLERANCE
+    assert abs(L / ref["L_mm"] - 1) < hm.COMPRESSION_TOLERANCE
     # the stored check is what this run gives (the engine is deterministic)
-    assert res.F_R_N == pytest.approx(e["corrected"]["F_R_N"], rel=0.02)
+    assert F == pytest.approx(e["corrected"]["F_R_N"], rel=0.02)
+    assert [q["seed"] for q in per] == list(hm.PACKING_SEEDS)
     # the mill uses exactly these parameters
     model, info = hm.resolution_model(root, r, "require")
     assert info["strength_factor"] == e["strength_factor"]
@@ -68,5 +71,6 @@ def test_stored_reference_is_the_compression_test_at_the_calibration_size():
     e = hm.find_correction(root, hm.DEFAULT_ELEMENT_RADIUS_M)
     assert e is not None
     ref = hm.reference_compression(root, recompute=True, log=lambda *a: None)
+    assert ref["seeds"] == list(hm.REFERENCE_SEEDS)
     assert ref["F_R_N"] == pytest.approx(e["reference"]["F_R_N"], rel=0.01)
     assert ref["L_mm"] == pytest.approx(e["reference"]["L_mm"], rel=0.01)
