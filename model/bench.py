@@ -46,9 +46,44 @@ def _bonded_cylinder(bonded=True):
     return sim
 
 
+def _mill_case(threads, warmup_s=0.02, window_s=0.003):
+    """Hammer mill at the default resolution (model.scenarios.hammer_mill): the study's batch
+    of 5 segments at 2840 r/min, fed from t = 0. Warm-up (one thread) until t = warmup_s,
+    when every segment is in and being milled, then ``window_s`` of simulated time timed
+    with ``threads`` threads. real_time_factor = wall seconds per simulated second."""
+    import warnings
+    from model.scenarios.hammer_mill import HammerMill, MillSettings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1))
+    sim = mill.sim
+    mill.advance(warmup_s)
+    sim.threads = threads
+    mill.advance(warmup_s + 2 * mill.dt)  # settle the thread pool
+    s0, r0, t_sim0 = sim.step, sim.rebuilds, sim.time_s
+    n_act = []
+    t = time.time()
+    while sim.time_s < warmup_s + window_s - 0.5 * mill.dt:
+        mill.advance(min(sim.time_s + window_s / 10, warmup_s + window_s))
+        n_act.append(int(sim.active.sum()))
+    wall = time.time() - t
+    steps = sim.step - s0
+    n = float(np.mean(n_act))
+    return dict(case="mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
+                steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
+                bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
+                neighbour_rebuilds=sim.rebuilds - r0, dt_s=mill.dt,
+                dt_governed_by=min((v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
+                element_radius_m=mill.r_el, simulated_s=round(sim.time_s - t_sim0, 6),
+                real_time_factor=round(wall / (sim.time_s - t_sim0), 1),
+                load_average_1min=round(os.getloadavg()[0], 2))
+
+
 def bench_case(case, threads, steps=2000, warmup=200):
     import numba
     numba.set_num_threads(threads)
+    if case == "mill":
+        return _mill_case(threads)
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings

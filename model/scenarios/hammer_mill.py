@@ -45,11 +45,18 @@ modulus of the packing is E ~ k_n (2r) / (2r)^2 ~ S_n R_B^2 / r. With R_B' = s R
 the same when S' = S / s (normal and shear). Bond stresses F/A and M R_B/J are intensive, so
 the critical stresses are unchanged; the bulk density is unchanged (912 kg/m^3, particle
 density 912 / solid fraction). Fewer elements across the 14 mm diameter change the fracture
-statistics, so the rule is checked with the compression test at r': when F_R or L is more
-than 5 % off the values at r, correction factors on the critical stresses (a) and on the
-stiffnesses (b) are found by a secant (Broyden) iteration on log F_R, log L and stored in
-``model/parameters/coarse_grain_corrections.json`` keyed by the root model's content and r'
-(``calibrate_resolution``; done automatically on first use, ``resolution_correction``).
+statistics (and the packing), so the rule is checked with the compression test at r': when
+the mean F_R or L of the 4 packings ``PACKING_SEEDS`` is more than 5 % off the value at r
+(packing 0), correction factors on the critical stresses (a) and on the stiffnesses (b) are
+found by a secant (Broyden) iteration on log F_R, log L and stored in
+``model/parameters/coarse_grain_corrections.json``, keyed by the root model's content, r',
+the packings' digests and the compression test's settings (``calibrate_resolution``; done
+automatically on first use, see ``resolution_correction``). The batch's segments cycle
+through the same 4 packings. Measured with the base root model (reference F_R = 2579 N,
+L = 5.45 mm at r = 0.5 mm): the rule alone gives F_R -13 % / -23 % / -58 % at r' = 1 / 1.5 /
+2 mm; the corrections are a = 1.19 / 1.45 / 2.87, b = 1.25 / 1.64 / 2.37, and the packings
+scatter by 6 % / 23 % / 67 % (1 sigma of F_R). r' = 2 mm (3.5 elements across) is too
+coarse: one of its 4 packings jams and carries almost no load.
 
 Power. The rotor is one kinematic wall turning at the prescribed speed. Shaft torque about
 the rotor axis T = -(angular impulse of the particles on the rotor about its axis) / dt,

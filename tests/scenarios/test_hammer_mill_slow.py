@@ -14,12 +14,12 @@ if str(ROOT) not in sys.path:
 from model.scenarios.hammer_mill import MillSettings, run_mill  # noqa: E402
 
 numba.set_num_threads(1)
-STAGE_RUN_S = 0.4
+STAGE_RUN_S = 0.7  # stage III from 0.54 s in the reference run (r' = 1.5 mm)
 
 
 @pytest.mark.slow
 def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
-    """About 15-20 min at the default resolution on one busy core."""
+    """About 12-18 min at the default resolution on one busy core."""
     res = run_mill(None, MillSettings(duration_s=STAGE_RUN_S, output_every_s=0.005,
                                       snapshot_times_s=[], fragment_times_s=[STAGE_RUN_S]),
                    tmp_path)
