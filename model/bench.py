@@ -9,6 +9,7 @@ Cases
   platens; 2,000 steps timed after a warm-up.
 - loose_contacts: the same particles, unbonded, falling under gravity into a box.
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
+- mill: the hammer mill at its default resolution; prints the real-time factor.
 """
 import argparse
 import json
@@ -109,7 +110,7 @@ def bench_case(case, threads, steps=2000, warmup=200):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.bench")
-    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test")
+    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)
