@@ -694,7 +694,7 @@ class HammerMill:
         self.discharged_fragment_masses = []
         self.next_seg = 0
         self.energy_J = 0.0
-        self.omega = 0.0
+        self.omega = rpm_at(self.knots, 0.0) * 2 * math.pi / 60
         self.axis = SHAFT_AXIS.copy()
         self._occupancy_points()
         self._check_inlet()
@@ -734,14 +734,22 @@ class HammerMill:
             near = (d < reach) & (np.abs(w[:, 1] - c[1]) < self.template_half_length + margin)
             if near.any():
                 return False
-        act = sim.active.astype(bool)
-        if act.any():
+        act = np.flatnonzero(sim.active)
+        if act.size:
+            # the segment may land among debris, but not on top of it: no element of the
+            # new segment may overlap an element in the chamber
             p = sim.pos[act]
             d = np.hypot(p[:, 0] - c[0], p[:, 2] - c[2])
-            near = (d < reach + sim.radius[act]) & \
-                (np.abs(p[:, 1] - c[1]) < self.template_half_length + margin + sim.radius[act])
-            if near.any():
-                return False
+            near = act[(d < reach + sim.radius[act]) &
+                       (np.abs(p[:, 1] - c[1]) < self.template_half_length + margin + sim.radius[act])]
+            if near.size:
+                from scipy.spatial import cKDTree
+                a, b = self.seg_range[k]
+                new = self.templates[k] + c
+                rmax = float(sim.radius[a:b].max() + sim.radius[near].max())
+                dist, _ = cKDTree(sim.pos[near]).query(new, distance_upper_bound=rmax)
+                if np.any(np.isfinite(dist)):
+                    return False
         return True
 
     def _check_inlet(self):
