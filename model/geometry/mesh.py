@@ -604,3 +604,22 @@ def closest_point_on_mesh(p, mesh: TriMesh) -> tuple[np.ndarray, int, int, float
             best = (q, f, feat, d)
     return best
 
+
+def winding_inside(mesh, points, block=2000):
+    """Generalised winding number test of points against a closed mesh (|w| > 0.5: inside;
+    Jacobson et al. 2013, one solid angle per triangle, van Oosterom-Strackee), in blocks of
+    ``block`` points to bound the memory."""
+    tri = mesh.triangles
+    p = np.atleast_2d(np.asarray(points, float))
+    w = np.zeros(len(p))
+    for k0 in range(0, len(p), block):
+        q = p[k0:k0 + block, None, None, :]
+        a = tri[None, :, 0] - q[:, :, 0]
+        b = tri[None, :, 1] - q[:, :, 0]
+        c = tri[None, :, 2] - q[:, :, 0]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + \
+            np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb
+        w[k0:k0 + block] = np.sum(2 * np.arctan2(det, den), axis=1) / (4 * np.pi)
+    return np.abs(w) > 0.5

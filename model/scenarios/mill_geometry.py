@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.geometry.mesh import MeshError, TriMesh, read_stl
+from model.geometry.mesh import MeshError, TriMesh, read_stl, winding_inside
 from model.validation import ParameterError, check_range, positive
 
 HERE = Path(__file__).resolve().parent
@@ -376,24 +376,6 @@ def radial_extent(mesh, y_range=None):
     dmin = np.minimum(np.minimum(seg(a, b), seg(b, c)), seg(c, a))
     dmin[inside] = 0.0
     return float(dmin.min()), rmax
-
-
-def winding_inside(mesh, points, block=2000):
-    """Generalised winding number test (|w| > 0.5: inside the closed mesh)."""
-    tri = mesh.triangles
-    p = np.atleast_2d(np.asarray(points, float))
-    w = np.zeros(len(p))
-    for k0 in range(0, len(p), block):
-        q = p[k0:k0 + block, None, None, :]
-        a = tri[None, :, 0] - q[:, :, 0]
-        b = tri[None, :, 1] - q[:, :, 0]
-        c = tri[None, :, 2] - q[:, :, 0]
-        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        den = la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + \
-            np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb
-        w[k0:k0 + block] = np.sum(2 * np.arctan2(det, den), axis=1) / (4 * np.pi)
-    return np.abs(w) > 0.5
 
 
 # ---------------------------------------------------------------------- built parts

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model.geometry.mesh import closest_point_on_mesh, winding_inside
 from model.materials import Material, MaterialTable
 from model.validation import ParameterError, check_range, positive
 
@@ -115,22 +116,9 @@ class MeshShape:
         return float(np.min(hi - lo))
 
     def inside(self, p, margin):
-        """Generalised winding number (> 0.5 inside), and at least ``margin`` from the surface."""
-        tri = self.mesh.triangles
-        w = np.zeros(len(p))
-        for k0 in range(0, len(p), 2000):
-            q = p[k0:k0 + 2000, None, None, :]
-            a = tri[None, :, 0] - q[:, :, 0]
-            b = tri[None, :, 1] - q[:, :, 0]
-            c = tri[None, :, 2] - q[:, :, 0]
-            la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-            det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-            den = la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc + \
-                np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb
-            w[k0:k0 + 2000] = np.sum(2 * np.arctan2(det, den), axis=1) / (4 * np.pi)
-        ok = np.abs(w) > 0.5
+        """Inside the mesh (generalised winding number), and at least ``margin`` from its surface."""
+        ok = winding_inside(self.mesh, p)
         if margin > 0 and ok.any():
-            from model.geometry.mesh import closest_point_on_mesh
             idx = np.flatnonzero(ok)
             for i in idx:
                 if closest_point_on_mesh(p[i], self.mesh)[3] < margin:
