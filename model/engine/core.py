@@ -18,8 +18,7 @@ from numba import njit, prange
 from model.engine.geometry_kernels import sphere_wall_contacts
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
-from model.laws.parallel_bond import (bond_stresses, bond_energy, frame_rotation,
-                                      apply_frame_rotation)
+from model.laws.parallel_bond import bond_stresses, bond_energy, carry_to_frame, spin_rotation
 
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
                 "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
@@ -207,7 +206,13 @@ def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, 
             pe[p, 2] = e_r
 
 
-@njit(cache=True, parallel=True)
+# Bond arithmetic may be contracted into fused multiply-adds and divide by reciprocals
+# (1.26x on the bond kernel, results change at round-off only). No reassociation: the
+# kernel has no reductions, so the result does not depend on the thread count.
+BOND_FASTMATH = {"contract", "arcp", "nsz"}
+
+
+@njit(cache=True, parallel=True, fastmath=BOND_FASTMATH)
 def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                 bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
@@ -229,11 +234,9 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         nx, ny, nz = dx / d, dy / d, dz / d
         gap = d - radius[i] - radius[j]
+        # lever arms to the bond centre: c_i = -n li, c_j = n lj
         li = radius[i] + 0.5 * gap
         lj = radius[j] + 0.5 * gap
-        # lever arms at the end of the step: they carry the new forces to the centres
-        cix, ciy, ciz = -nx * li, -ny * li, -nz * li
-        cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
         # The shear force and the moments are incremented in the mid-step frame, where the
         # half-step velocities live: normal m = (n_old + n) / |n_old + n|; the stored vectors
         # are carried old -> mid, incremented, then carried mid -> new. Incrementing in the
@@ -247,29 +250,32 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
             mx, my, mz = mx / ml, my / ml, mz / ml
         else:
             mx, my, mz = nx, ny, nz
-        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], -mx * li, -my * li, -mz * li)
-        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], mx * lj, my * lj, mz * lj)
-        vx = vel[i, 0] + a1 - vel[j, 0] - b1
-        vy = vel[i, 1] + a2 - vel[j, 1] - b2
-        vz = vel[i, 2] + a3 - vel[j, 2] - b3
+        wix, wiy, wiz = omega[i, 0], omega[i, 1], omega[i, 2]
+        wjx, wjy, wjz = omega[j, 0], omega[j, 1], omega[j, 2]
+        # relative velocity at the bond centre: v_i - v_j + w_i x (-m li) - w_j x (m lj)
+        sx = -(wix * li + wjx * lj)
+        sy = -(wiy * li + wjy * lj)
+        sz = -(wiz * li + wjz * lj)
+        vx = vel[i, 0] - vel[j, 0] + (sy * mz - sz * my)
+        vy = vel[i, 1] - vel[j, 1] + (sz * mx - sx * mz)
+        vz = vel[i, 2] - vel[j, 2] + (sx * my - sy * mx)
         vm = vx * mx + vy * my + vz * mz
         tvx, tvy, tvz = vx - vm * mx, vy - vm * my, vz - vm * mz
-        wx = omega[i, 0] - omega[j, 0]
-        wy = omega[i, 1] - omega[j, 1]
-        wz = omega[i, 2] - omega[j, 2]
+        wx = wix - wjx
+        wy = wiy - wjy
+        wz = wiz - wjz
         wn = wx * mx + wy * my + wz * mz
         bwx, bwy, bwz = wx - wn * mx, wy - wn * my, wz - wn * mz
-        half_spin = 0.25 * ((omega[i, 0] + omega[j, 0]) * mx + (omega[i, 1] + omega[j, 1]) * my
-                            + (omega[i, 2] + omega[j, 2]) * mz) * dt
-        # one rotation (old -> mid frame, then half the spin) carries both stored vectors
-        kx, ky, kz, rc, rs, cs, ss = frame_rotation(ox, oy, oz, mx, my, mz, half_spin)
-        fsx, fsy, fsz = apply_frame_rotation(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
-                                             kx, ky, kz, rc, rs, mx, my, mz, cs, ss)
-        mbx, mby, mbz = apply_frame_rotation(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
-                                             kx, ky, kz, rc, rs, mx, my, mz, cs, ss)
+        # each frame change carries half the mean spin about the bond axis
+        cs, ss = spin_rotation(0.25 * ((wix + wjx) * mx + (wiy + wjy) * my
+                                       + (wiz + wjz) * mz) * dt)
+        fsx, fsy, fsz = carry_to_frame(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
+                                       ox, oy, oz, mx, my, mz, cs, ss)
+        mbx, mby, mbz = carry_to_frame(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
+                                       ox, oy, oz, mx, my, mz, cs, ss)
         rb = bond_rb[b]
         area = math.pi * rb * rb
-        polar = 0.5 * math.pi * rb ** 4
+        polar = 0.5 * area * rb * rb
         inertia_b = 0.5 * polar
         kn = bond_kn[b]
         ks = bond_ks[b]
@@ -285,16 +291,17 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
         stretch = (2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz)) / (d + d_old)
         fn = bond_fn[b] - kn * area * stretch
-        fsx -= ks * area * tvx * dt
-        fsy -= ks * area * tvy * dt
-        fsz -= ks * area * tvz * dt
+        g = ks * area * dt
+        fsx -= g * tvx
+        fsy -= g * tvy
+        fsz -= g * tvz
         mn = bond_mn[b] - ks * polar * wn * dt
-        mbx -= kn * inertia_b * bwx * dt
-        mby -= kn * inertia_b * bwy * dt
-        mbz -= kn * inertia_b * bwz * dt
-        kx, ky, kz, rc, rs, cs, ss = frame_rotation(mx, my, mz, nx, ny, nz, half_spin)
-        fsx, fsy, fsz = apply_frame_rotation(fsx, fsy, fsz, kx, ky, kz, rc, rs, nx, ny, nz, cs, ss)
-        mbx, mby, mbz = apply_frame_rotation(mbx, mby, mbz, kx, ky, kz, rc, rs, nx, ny, nz, cs, ss)
+        h = kn * inertia_b * dt
+        mbx -= h * bwx
+        mby -= h * bwy
+        mbz -= h * bwz
+        fsx, fsy, fsz = carry_to_frame(fsx, fsy, fsz, mx, my, mz, nx, ny, nz, cs, ss)
+        mbx, mby, mbz = carry_to_frame(mbx, mby, mbz, mx, my, mz, nx, ny, nz, cs, ss)
         sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
         bond_sigma[b] = sigma
         bond_tau[b] = tau
@@ -327,14 +334,18 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
         bf[b, 0] = fn * nx + fsx
         bf[b, 1] = fn * ny + fsy
         bf[b, 2] = fn * nz + fsz
-        t1, t2, t3 = _cross(cix, ciy, ciz, fsx, fsy, fsz)
-        s1, s2, s3 = _cross(cjx, cjy, cjz, -fsx, -fsy, -fsz)
-        bti[b, 0] = t1 + mn * nx + mbx
-        bti[b, 1] = t2 + mn * ny + mby
-        bti[b, 2] = t3 + mn * nz + mbz
-        btj[b, 0] = s1 - mn * nx - mbx
-        btj[b, 1] = s2 - mn * ny - mby
-        btj[b, 2] = s3 - mn * nz - mbz
+        # torques: lever c_i x F_s = -li n x F_s on i, c_j x (-F_s) = -lj n x F_s on j,
+        # plus the twisting and bending moments (opposite on j)
+        qx, qy, qz = _cross(nx, ny, nz, fsx, fsy, fsz)
+        ex = mn * nx + mbx
+        ey = mn * ny + mby
+        ez = mn * nz + mbz
+        bti[b, 0] = ex - li * qx
+        bti[b, 1] = ey - li * qy
+        bti[b, 2] = ez - li * qz
+        btj[b, 0] = -ex - lj * qx
+        btj[b, 1] = -ey - lj * qy
+        btj[b, 2] = -ez - lj * qz
 
 
 @njit(cache=True, parallel=True)

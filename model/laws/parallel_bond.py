@@ -61,39 +61,36 @@ def rotate_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, spin):
 
 
 @njit(cache=True, inline="always")
-def frame_rotation(ox, oy, oz, nx, ny, nz, spin):
-    """Parameters of ``rotate_to_frame`` computed once, to carry several vectors:
-    (axis k, cos, sin) of the smallest rotation o -> n, then (cos, sin) of the spin about n
-    (series to 5th order, exact to round-off for the spins of one time step)."""
-    kx = oy * nz - oz * ny
-    ky = oz * nx - ox * nz
-    kz = ox * ny - oy * nx
-    s = math.sqrt(kx * kx + ky * ky + kz * kz)
-    c = ox * nx + oy * ny + oz * nz
-    if s > 1e-14:
-        kx, ky, kz = kx / s, ky / s, kz / s
-    else:
-        s = 0.0
-        c = 1.0
+def spin_rotation(spin):
+    """(cos, sin) of a spin angle of one time step (series to 5th order below 0.01 rad:
+    exact to round-off there, and cheaper than the library calls)."""
     a2 = spin * spin
     if abs(spin) < 1e-2:
-        cs = 1.0 - 0.5 * a2 + a2 * a2 / 24.0
-        ss = spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
-    else:
-        cs = math.cos(spin)
-        ss = math.sin(spin)
-    return kx, ky, kz, c, s, cs, ss
+        return 1.0 - 0.5 * a2 + a2 * a2 / 24.0, spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
+    return math.cos(spin), math.sin(spin)
 
 
 @njit(cache=True, inline="always")
-def apply_frame_rotation(vx, vy, vz, kx, ky, kz, c, s, nx, ny, nz, cs, ss):
-    """Same result as ``rotate_to_frame`` with the parameters of ``frame_rotation``."""
-    if s != 0.0:
-        vx, vy, vz = _rotate(vx, vy, vz, kx, ky, kz, c, s)
-    if ss != 0.0:
-        vx, vy, vz = _rotate(vx, vy, vz, nx, ny, nz, cs, ss)
-    d = vx * nx + vy * ny + vz * nz
-    return vx - d * nx, vy - d * ny, vz - d * nz
+def carry_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, cs, ss):
+    """``rotate_to_frame`` with the spin given by its (cos, sin), without a square root.
+
+    The smallest rotation o -> n in Rodrigues' form with the unnormalised axis K = o x n
+    (|K| = sin, o.n = cos):  v' = cos v + K x v + K (K.v) / (1 + cos); then the spin about
+    n, v'' = cs v' + ss n x v' (its component along n is dropped with the projection).
+    """
+    kx = oy * nz - oz * ny
+    ky = oz * nx - ox * nz
+    kz = ox * ny - oy * nx
+    c = ox * nx + oy * ny + oz * nz
+    dot = (kx * vx + ky * vy + kz * vz) / (1.0 + c)
+    ux = c * vx + (ky * vz - kz * vy) + kx * dot
+    uy = c * vy + (kz * vx - kx * vz) + ky * dot
+    uz = c * vz + (kx * vy - ky * vx) + kz * dot
+    wx = cs * ux + ss * (ny * uz - nz * uy)
+    wy = cs * uy + ss * (nz * ux - nx * uz)
+    wz = cs * uz + ss * (nx * uy - ny * ux)
+    d = wx * nx + wy * ny + wz * nz
+    return wx - d * nx, wy - d * ny, wz - d * nz
 
 
 @njit(cache=True, inline="always")
