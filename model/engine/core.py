@@ -3,9 +3,9 @@
 One call of ``run_steps`` advances the whole system by ``nsteps`` steps. Inside a step:
 half kick + drift (prange over particles), wall motion, neighbour-list check (rebuild with
 history transfer when any particle moved more than half the skin), pair contacts (prange
-over pairs), bonds (prange over bonds), then a gather over fixed chunks of particles that
-sums pair and bond forces, adds walls, gravity and local damping, and applies the second
-half kick. Work is split into a fixed number of chunks, never by thread, so the result does
+over pairs), bonds (prange over blocks of bonds), then a gather over fixed chunks of
+particles that sums pair and bond forces, adds walls, gravity and local damping, and
+applies the second half kick. Work is split into a fixed number of chunks, never by thread, so the result does
 not depend on the thread count: every sum is taken in the same order.
 
 Energy ledger buckets (cumulative, J), see ``ENERGY_NAMES``.
@@ -18,7 +18,8 @@ from numba import njit, prange
 from model.engine.geometry_kernels import sphere_wall_contacts
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
-from model.laws.parallel_bond import bond_stresses, bond_energy, carry_to_frame, spin_rotation
+from model.laws.parallel_bond import (SPIN_SERIES_MAX, bond_energy, bond_stresses, carry_half,
+                                     half_rotation, spin_series)
 
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
                 "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
@@ -207,145 +208,340 @@ def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, 
 
 
 # Bond arithmetic may be contracted into fused multiply-adds and divide by reciprocals
-# (1.26x on the bond kernel, results change at round-off only). No reassociation: the
-# kernel has no reductions, so the result does not depend on the thread count.
+# (results change at round-off only). No reassociation: the kernel has no reductions, so
+# the result does not depend on the thread count.
 BOND_FASTMATH = {"contract", "arcp", "nsz"}
 
+# Bonds are processed in blocks of BOND_BLOCK bonds, prange over the blocks: the blocks
+# depend only on the bond count, and every bond writes only its own slots.
+BOND_BLOCK = 64
+# Rows of a block's scratch array (one column per bond of the block). Read: relative
+# position and velocity, spins, radii (-> lever arms), the bond's stored state and
+# parameters (suffix 0: state at the start of the step). Geometry: stretch, normal n, mid
+# normal m, half rotation (K, c, 1 / (1 + c)), spin angle and its cos, sin. Results: new
+# state, stresses, force and torques, break flag.
+(_DX, _DY, _DZ, _VX, _VY, _VZ, _WIX, _WIY, _WIZ, _WJX, _WJY, _WJZ, _LI, _LJ,
+ _FN0, _MN0, _FSX0, _FSY0, _FSZ0, _MBX0, _MBY0, _MBZ0, _OX, _OY, _OZ, _RB, _KN, _KS, _SC, _TC,
+ _STRETCH, _NX, _NY, _NZ, _MX, _MY, _MZ, _KX, _KY, _KZ, _C, _IC, _SPIN, _CS, _SS,
+ _FN, _MN, _FSX, _FSY, _FSZ, _MBX, _MBY, _MBZ, _SIGMA, _TAU,
+ _BFX, _BFY, _BFZ, _TIX, _TIY, _TIZ, _TJX, _TJY, _TJZ, _BREAK) = range(65)
+_N_ROWS = 65
+# unsigned index arithmetic (see _bond_blocks)
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
 
-@njit(cache=True, parallel=True, fastmath=BOND_FASTMATH)
+
+@njit(cache=True)
 def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                 bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
                 bond_break_time, bond_break_mode, bf, bti, btj, be):
+    """Parallel-bond forces (bf, torques bti on i and btj on j, breakage energy be) and
+    state update of one step; dt = 0 gives the forces of the current state. All (n, 3)
+    arrays must be C-contiguous: ``_bond_blocks`` gets them as flat (3 n) views."""
+    n3 = 3 * pos.shape[0]
+    nb3 = 3 * bond_i.shape[0]
+    _bond_blocks(dt, time, pos.reshape(n3), vel.reshape(n3), omega.reshape(n3), radius,
+                 bond_i, bond_j, bond_intact, bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
+                 bond_fn, bond_fs.reshape(nb3), bond_mn, bond_mb.reshape(nb3),
+                 bond_nrm.reshape(nb3), bond_sigma, bond_tau, bond_break_time,
+                 bond_break_mode, bf.reshape(nb3), bti.reshape(nb3), btj.reshape(nb3), be)
+
+
+@njit(cache=True, parallel=True, fastmath=BOND_FASTMATH, error_model="numpy")
+def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
+                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
+                 bond_fn, fs, bond_mn, mb, nrm, bond_sigma, bond_tau,
+                 bond_break_time, bond_break_mode, bf, bti, btj, be):
+    """Incremental parallel bonds in the mid-step frame (``model.laws.parallel_bond``).
+
+    pos, vel, omega, fs, mb, nrm, bf, bti, btj: flat views of (n, 3) arrays.
+
+    Physics: the shear force and the moments are incremented in the mid-step frame, where
+    the half-step velocities live: normal m = (n_old + n) / |n_old + n|; the stored
+    vectors are carried old -> mid, incremented, then carried mid -> new (both the same
+    half rotation, each with half the mean spin about the bond axis). Incrementing in
+    the end-of-step frame lags every increment by half the bond's rotation in the step:
+    a circulatory (non-conservative) stiffness that pumps energy into the vibration of a
+    spinning bonded pair (bending energy x1.8 in 0.1 s at 300 rad/s, default dt).
+
+    Block structure (for SIMD): the bonds are taken BOND_BLOCK at a time. A block copies
+    all it reads into the columns of a scratch array q (one column per intact bond),
+    computes column by column, and writes the results back:
+      0. the intact bonds of the block become its columns; the others get zero force
+         and keep their state (a block without any is done here),
+      1. read: particle data of i and j (gathers) and the bonds' own state,
+      2. geometry: stretch, normal, lever arms, mid normal and half rotation, spin
+         angle with its cos and sin from their series,
+      3. the rare spins of 0.01 rad or more: library cos and sin (scalar pass),
+      4. increments, carrying, stresses, force and torques, and a flag for the bonds
+         that break now,
+      5. write back: vectorised (strided stores) when the whole block is intact, a few
+         arrays a loop (more strided arrays in one loop need more run-time checks than
+         LLVM's vectoriser makes); scattered stores otherwise,
+      6. breakage of the flagged bonds (scalar pass).
+    Loops 1, 2, 4 and 5 are straight-line code (selects for branches), which LLVM
+    vectorises (AVX2: 4 bonds an instruction). Keeping the arithmetic apart from the
+    memory traffic matters: loop 4 reading the bond arrays itself took ~1.7x as long.
+    What keeps the loops vectorisable: numba gives the arrays `noalias` only if its
+    parfor alias analysis finds no alias, and it counts a bool or tuple variable copied
+    to another as one (so no ``a and b`` on bools, and 3. has cos/sin written out
+    rather than a call of spin_rotation); no load inside a branch; unsigned indices
+    into the flat arrays (a signed index gets a negative-index wraparound select, which
+    hides the stride); error_model="numpy" (no zero-division checks: a degenerate bond
+    gives inf/nan, which the health check catches, instead of an exception).
+    """
     nb = bond_i.shape[0]
-    for b in prange(nb):
-        be[b] = 0.0
-        if bond_intact[b] == 0:
-            for k in range(3):
-                bf[b, k] = 0.0
-                bti[b, k] = 0.0
-                btj[b, k] = 0.0
+    for blk in prange((nb + BOND_BLOCK - 1) // BOND_BLOCK):
+        b0 = blk * BOND_BLOCK
+        m_all = min(BOND_BLOCK, nb - b0)
+        # 0. the intact bonds of the block (the others get zero force and keep their
+        # state); the block's columns are those bonds
+        idx = np.empty(BOND_BLOCK, np.int64)
+        m = 0
+        for b in range(b0, b0 + m_all):
+            be[b] = 0.0
+            if bond_intact[b] != 0:
+                idx[m] = b
+                m += 1
+            else:
+                for r in range(3 * b, 3 * b + 3):
+                    bf[r] = 0.0
+                    bti[r] = 0.0
+                    btj[r] = 0.0
+        if m == 0:
             continue
-        i = bond_i[b]
-        j = bond_j[b]
-        dx = pos[i, 0] - pos[j, 0]
-        dy = pos[i, 1] - pos[j, 1]
-        dz = pos[i, 2] - pos[j, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        nx, ny, nz = dx / d, dy / d, dz / d
-        gap = d - radius[i] - radius[j]
-        # lever arms to the bond centre: c_i = -n li, c_j = n lj
-        li = radius[i] + 0.5 * gap
-        lj = radius[j] + 0.5 * gap
-        # The shear force and the moments are incremented in the mid-step frame, where the
-        # half-step velocities live: normal m = (n_old + n) / |n_old + n|; the stored vectors
-        # are carried old -> mid, incremented, then carried mid -> new. Incrementing in the
-        # end-of-step frame lags every increment by half the bond's rotation in the step: a
-        # circulatory (non-conservative) stiffness that pumps energy into the vibration of a
-        # spinning bonded pair (bending energy x1.8 in 0.1 s at 300 rad/s, default dt).
-        ox, oy, oz = bond_nrm[b, 0], bond_nrm[b, 1], bond_nrm[b, 2]
-        mx, my, mz = ox + nx, oy + ny, oz + nz
-        ml = math.sqrt(mx * mx + my * my + mz * mz)
-        if ml > 1e-12:
-            mx, my, mz = mx / ml, my / ml, mz / ml
+        q = np.empty((_N_ROWS, BOND_BLOCK))
+        # 1. read
+        for k in range(m):
+            b = np.uint64(idx[k])
+            i = np.uint64(bond_i[b])
+            j = np.uint64(bond_j[b])
+            i3 = i * _U3
+            j3 = j * _U3
+            q[_DX, k] = pos[i3] - pos[j3]
+            q[_DY, k] = pos[i3 + _U1] - pos[j3 + _U1]
+            q[_DZ, k] = pos[i3 + _U2] - pos[j3 + _U2]
+            q[_VX, k] = vel[i3] - vel[j3]
+            q[_VY, k] = vel[i3 + _U1] - vel[j3 + _U1]
+            q[_VZ, k] = vel[i3 + _U2] - vel[j3 + _U2]
+            q[_WIX, k] = omega[i3]
+            q[_WIY, k] = omega[i3 + _U1]
+            q[_WIZ, k] = omega[i3 + _U2]
+            q[_WJX, k] = omega[j3]
+            q[_WJY, k] = omega[j3 + _U1]
+            q[_WJZ, k] = omega[j3 + _U2]
+            q[_LI, k] = radius[i]
+            q[_LJ, k] = radius[j]
+            b3 = b * _U3
+            q[_FN0, k] = bond_fn[b]
+            q[_MN0, k] = bond_mn[b]
+            q[_FSX0, k] = fs[b3]
+            q[_FSY0, k] = fs[b3 + _U1]
+            q[_FSZ0, k] = fs[b3 + _U2]
+            q[_MBX0, k] = mb[b3]
+            q[_MBY0, k] = mb[b3 + _U1]
+            q[_MBZ0, k] = mb[b3 + _U2]
+            q[_OX, k] = nrm[b3]
+            q[_OY, k] = nrm[b3 + _U1]
+            q[_OZ, k] = nrm[b3 + _U2]
+            q[_RB, k] = bond_rb[b]
+            q[_KN, k] = bond_kn[b]
+            q[_KS, k] = bond_ks[b]
+            q[_SC, k] = bond_sc[b]
+            q[_TC, k] = bond_tc[b]
+        # 2. geometry
+        for k in range(m):
+            dx, dy, dz = q[_DX, k], q[_DY, k], q[_DZ, k]
+            # Normal increment: the exact change of the centre distance in this step. The
+            # drift moved the centres by vel * dt, so the old separation is d - (v_i - v_j)
+            # dt and d^2 - d_old^2 = 2 d.D - D.D with D = (v_i - v_j) dt. Projecting the
+            # relative velocity on the end-of-step normal (vn dt) instead is wrong at first
+            # order when the bond turns: a pair spinning at W creeps together by
+            # ~ d (W dt)^2 / 2 a step while its force stays that of the unstretched bond,
+            # and energy is not conserved.
+            Dx, Dy, Dz = q[_VX, k] * dt, q[_VY, k] * dt, q[_VZ, k] * dt
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
+            r = 1.0 / (d * (d + d_old))    # 1 / d = (d + d_old) r, 1 / (d + d_old) = d r
+            q[_STRETCH, k] = ((2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz))
+                              * d * r)
+            inv_d = (d + d_old) * r
+            nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
+            # lever arms to the bond centre: c_i = -n li, c_j = n lj (li = r_i + gap / 2)
+            half_gap = 0.5 * (d - q[_LI, k] - q[_LJ, k])
+            q[_LI, k] += half_gap
+            q[_LJ, k] += half_gap
+            mx, my, mz, kx, ky, kz, c, ic = half_rotation(q[_OX, k], q[_OY, k], q[_OZ, k],
+                                                          nx, ny, nz)
+            # each frame change carries half the mean spin about the bond axis
+            spin = 0.25 * ((q[_WIX, k] + q[_WJX, k]) * mx + (q[_WIY, k] + q[_WJY, k]) * my
+                           + (q[_WIZ, k] + q[_WJZ, k]) * mz) * dt
+            q[_CS, k], q[_SS, k] = spin_series(spin)
+            q[_SPIN, k] = spin
+            q[_NX, k], q[_NY, k], q[_NZ, k] = nx, ny, nz
+            q[_MX, k], q[_MY, k], q[_MZ, k] = mx, my, mz
+            q[_KX, k], q[_KY, k], q[_KZ, k] = kx, ky, kz
+            q[_C, k], q[_IC, k] = c, ic
+        # 3. large spins (spin_rotation, written out)
+        for k in range(m):
+            spin = q[_SPIN, k]
+            if abs(spin) >= SPIN_SERIES_MAX:
+                q[_CS, k] = math.cos(spin)
+                q[_SS, k] = math.sin(spin)
+        # 4. increments, stresses, force and torques
+        for k in range(m):
+            nx, ny, nz = q[_NX, k], q[_NY, k], q[_NZ, k]
+            mx, my, mz = q[_MX, k], q[_MY, k], q[_MZ, k]
+            kx, ky, kz, c, ic = q[_KX, k], q[_KY, k], q[_KZ, k], q[_C, k], q[_IC, k]
+            cs, ss = q[_CS, k], q[_SS, k]
+            li, lj = q[_LI, k], q[_LJ, k]
+            wix, wiy, wiz = q[_WIX, k], q[_WIY, k], q[_WIZ, k]
+            wjx, wjy, wjz = q[_WJX, k], q[_WJY, k], q[_WJZ, k]
+            # relative velocity at the bond centre: v_i - v_j + w_i x (-m li) - w_j x (m lj)
+            sx = -(wix * li + wjx * lj)
+            sy = -(wiy * li + wjy * lj)
+            sz = -(wiz * li + wjz * lj)
+            vx = q[_VX, k] + (sy * mz - sz * my)
+            vy = q[_VY, k] + (sz * mx - sx * mz)
+            vz = q[_VZ, k] + (sx * my - sy * mx)
+            vm = vx * mx + vy * my + vz * mz
+            wx = wix - wjx
+            wy = wiy - wjy
+            wz = wiz - wjz
+            wn = wx * mx + wy * my + wz * mz
+            fn0, mn0 = q[_FN0, k], q[_MN0, k]
+            fsx0, fsy0, fsz0 = q[_FSX0, k], q[_FSY0, k], q[_FSZ0, k]
+            mbx0, mby0, mbz0 = q[_MBX0, k], q[_MBY0, k], q[_MBZ0, k]
+            fsx, fsy, fsz = carry_half(fsx0, fsy0, fsz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
+            mbx, mby, mbz = carry_half(mbx0, mby0, mbz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
+            rb = q[_RB, k]
+            area = math.pi * rb * rb
+            polar = 0.5 * area * rb * rb
+            kn = q[_KN, k]
+            ks = q[_KS, k]
+            fn = fn0 - kn * area * q[_STRETCH, k]
+            g = ks * area * dt
+            fsx -= g * (vx - vm * mx)
+            fsy -= g * (vy - vm * my)
+            fsz -= g * (vz - vm * mz)
+            mn = mn0 - ks * polar * wn * dt
+            h = kn * 0.5 * polar * dt
+            mbx -= h * (wx - wn * mx)
+            mby -= h * (wy - wn * my)
+            mbz -= h * (wz - wn * mz)
+            fsx, fsy, fsz = carry_half(fsx, fsy, fsz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
+            mbx, mby, mbz = carry_half(mbx, mby, mbz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
+            sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
+            # torques: lever c_i x F_s = -li n x F_s on i, c_j x (-F_s) = -lj n x F_s on j,
+            # plus the twisting and bending moments (opposite on j)
+            qx, qy, qz = _cross(nx, ny, nz, fsx, fsy, fsz)
+            ex = mn * nx + mbx
+            ey = mn * ny + mby
+            ez = mn * nz + mbz
+            bfx = fn * nx + fsx
+            bfy = fn * ny + fsy
+            bfz = fn * nz + fsz
+            tix = ex - li * qx
+            tiy = ey - li * qy
+            tiz = ez - li * qz
+            tjx = -ex - lj * qx
+            tjy = -ey - lj * qy
+            tjz = -ez - lj * qz
+            # a bond that breaks now: its new state and stresses (the state zeroed in 6.,
+            # after the energy), its old normal
+            breaks = (sigma > q[_SC, k]) | (tau > q[_TC, k])
+            q[_BREAK, k] = 1.0 if breaks else 0.0
+            q[_SIGMA, k] = sigma
+            q[_TAU, k] = tau
+            q[_FN, k] = fn
+            q[_MN, k] = mn
+            q[_FSX, k] = fsx
+            q[_FSY, k] = fsy
+            q[_FSZ, k] = fsz
+            q[_MBX, k] = mbx
+            q[_MBY, k] = mby
+            q[_MBZ, k] = mbz
+            q[_NX, k] = q[_OX, k] if breaks else nx
+            q[_NY, k] = q[_OY, k] if breaks else ny
+            q[_NZ, k] = q[_OZ, k] if breaks else nz
+            q[_BFX, k] = bfx
+            q[_BFY, k] = bfy
+            q[_BFZ, k] = bfz
+            q[_TIX, k] = tix
+            q[_TIY, k] = tiy
+            q[_TIZ, k] = tiz
+            q[_TJX, k] = tjx
+            q[_TJY, k] = tjy
+            q[_TJZ, k] = tjz
+        # 5. write back
+        if m == m_all:
+            # every bond of the block intact: column k is bond b0 + k, vectorised
+            for k in range(m):
+                b = np.uint64(b0 + k)
+                bond_fn[b] = q[_FN, k]
+                bond_mn[b] = q[_MN, k]
+                bond_sigma[b] = q[_SIGMA, k]
+                bond_tau[b] = q[_TAU, k]
+            for k in range(m):
+                b3 = np.uint64(b0 + k) * _U3
+                fs[b3] = q[_FSX, k]
+                fs[b3 + _U1] = q[_FSY, k]
+                fs[b3 + _U2] = q[_FSZ, k]
+                mb[b3] = q[_MBX, k]
+                mb[b3 + _U1] = q[_MBY, k]
+                mb[b3 + _U2] = q[_MBZ, k]
+                nrm[b3] = q[_NX, k]
+                nrm[b3 + _U1] = q[_NY, k]
+                nrm[b3 + _U2] = q[_NZ, k]
+            for k in range(m):
+                b3 = np.uint64(b0 + k) * _U3
+                bf[b3] = q[_BFX, k]
+                bf[b3 + _U1] = q[_BFY, k]
+                bf[b3 + _U2] = q[_BFZ, k]
+                bti[b3] = q[_TIX, k]
+                bti[b3 + _U1] = q[_TIY, k]
+                bti[b3 + _U2] = q[_TIZ, k]
+                btj[b3] = q[_TJX, k]
+                btj[b3 + _U1] = q[_TJY, k]
+                btj[b3 + _U2] = q[_TJZ, k]
         else:
-            mx, my, mz = nx, ny, nz
-        wix, wiy, wiz = omega[i, 0], omega[i, 1], omega[i, 2]
-        wjx, wjy, wjz = omega[j, 0], omega[j, 1], omega[j, 2]
-        # relative velocity at the bond centre: v_i - v_j + w_i x (-m li) - w_j x (m lj)
-        sx = -(wix * li + wjx * lj)
-        sy = -(wiy * li + wjy * lj)
-        sz = -(wiz * li + wjz * lj)
-        vx = vel[i, 0] - vel[j, 0] + (sy * mz - sz * my)
-        vy = vel[i, 1] - vel[j, 1] + (sz * mx - sx * mz)
-        vz = vel[i, 2] - vel[j, 2] + (sx * my - sy * mx)
-        vm = vx * mx + vy * my + vz * mz
-        tvx, tvy, tvz = vx - vm * mx, vy - vm * my, vz - vm * mz
-        wx = wix - wjx
-        wy = wiy - wjy
-        wz = wiz - wjz
-        wn = wx * mx + wy * my + wz * mz
-        bwx, bwy, bwz = wx - wn * mx, wy - wn * my, wz - wn * mz
-        # each frame change carries half the mean spin about the bond axis
-        cs, ss = spin_rotation(0.25 * ((wix + wjx) * mx + (wiy + wjy) * my
-                                       + (wiz + wjz) * mz) * dt)
-        fsx, fsy, fsz = carry_to_frame(bond_fs[b, 0], bond_fs[b, 1], bond_fs[b, 2],
-                                       ox, oy, oz, mx, my, mz, cs, ss)
-        mbx, mby, mbz = carry_to_frame(bond_mb[b, 0], bond_mb[b, 1], bond_mb[b, 2],
-                                       ox, oy, oz, mx, my, mz, cs, ss)
-        rb = bond_rb[b]
-        area = math.pi * rb * rb
-        polar = 0.5 * area * rb * rb
-        inertia_b = 0.5 * polar
-        kn = bond_kn[b]
-        ks = bond_ks[b]
-        # Normal increment: the exact change of the centre distance in this step. The drift
-        # moved the centres by vel * dt, so the old separation is d - (v_i - v_j) dt and
-        # d^2 - d_old^2 = 2 d.D - D.D with D = (v_i - v_j) dt. Projecting the relative
-        # velocity on the end-of-step normal (vn dt) instead is wrong at first order when
-        # the bond turns: a pair spinning at W creeps together by ~ d (W dt)^2 / 2 a step
-        # while its force stays that of the unstretched bond, and energy is not conserved.
-        Dx = (vel[i, 0] - vel[j, 0]) * dt
-        Dy = (vel[i, 1] - vel[j, 1]) * dt
-        Dz = (vel[i, 2] - vel[j, 2]) * dt
-        d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
-        stretch = (2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz)) / (d + d_old)
-        fn = bond_fn[b] - kn * area * stretch
-        g = ks * area * dt
-        fsx -= g * tvx
-        fsy -= g * tvy
-        fsz -= g * tvz
-        mn = bond_mn[b] - ks * polar * wn * dt
-        h = kn * inertia_b * dt
-        mbx -= h * bwx
-        mby -= h * bwy
-        mbz -= h * bwz
-        fsx, fsy, fsz = carry_to_frame(fsx, fsy, fsz, mx, my, mz, nx, ny, nz, cs, ss)
-        mbx, mby, mbz = carry_to_frame(mbx, mby, mbz, mx, my, mz, nx, ny, nz, cs, ss)
-        sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
-        bond_sigma[b] = sigma
-        bond_tau[b] = tau
-        if sigma > bond_sc[b] or tau > bond_tc[b]:
-            be[b] = bond_energy(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb, kn, ks)
-            bond_intact[b] = 0
-            bond_break_time[b] = time
-            # 1 tensile, 2 shear (the larger ratio to its limit)
-            bond_break_mode[b] = 1 if sigma / bond_sc[b] >= tau / bond_tc[b] else 2
-            bond_fn[b] = 0.0
-            bond_mn[b] = 0.0
-            for k in range(3):
-                bond_fs[b, k] = 0.0
-                bond_mb[b, k] = 0.0
-                bf[b, k] = 0.0
-                bti[b, k] = 0.0
-                btj[b, k] = 0.0
-            continue
-        bond_fn[b] = fn
-        bond_mn[b] = mn
-        bond_fs[b, 0] = fsx
-        bond_fs[b, 1] = fsy
-        bond_fs[b, 2] = fsz
-        bond_mb[b, 0] = mbx
-        bond_mb[b, 1] = mby
-        bond_mb[b, 2] = mbz
-        bond_nrm[b, 0] = nx
-        bond_nrm[b, 1] = ny
-        bond_nrm[b, 2] = nz
-        bf[b, 0] = fn * nx + fsx
-        bf[b, 1] = fn * ny + fsy
-        bf[b, 2] = fn * nz + fsz
-        # torques: lever c_i x F_s = -li n x F_s on i, c_j x (-F_s) = -lj n x F_s on j,
-        # plus the twisting and bending moments (opposite on j)
-        qx, qy, qz = _cross(nx, ny, nz, fsx, fsy, fsz)
-        ex = mn * nx + mbx
-        ey = mn * ny + mby
-        ez = mn * nz + mbz
-        bti[b, 0] = ex - li * qx
-        bti[b, 1] = ey - li * qy
-        bti[b, 2] = ez - li * qz
-        btj[b, 0] = -ex - lj * qx
-        btj[b, 1] = -ey - lj * qy
-        btj[b, 2] = -ez - lj * qz
+            # scattered (scalar)
+            for k in range(m):
+                b = idx[k]
+                bond_fn[b] = q[_FN, k]
+                bond_mn[b] = q[_MN, k]
+                bond_sigma[b] = q[_SIGMA, k]
+                bond_tau[b] = q[_TAU, k]
+                for r in range(3):
+                    fs[3 * b + r] = q[_FSX + r, k]
+                    mb[3 * b + r] = q[_MBX + r, k]
+                    nrm[3 * b + r] = q[_NX + r, k]
+                    bf[3 * b + r] = q[_BFX + r, k]
+                    bti[3 * b + r] = q[_TIX + r, k]
+                    btj[3 * b + r] = q[_TJX + r, k]
+        # 6. breakage
+        for k in range(m):
+            if q[_BREAK, k] != 0.0:
+                b = idx[k]
+                b3 = 3 * b
+                be[b] = bond_energy(bond_fn[b], fs[b3], fs[b3 + 1], fs[b3 + 2], bond_mn[b],
+                                    mb[b3], mb[b3 + 1], mb[b3 + 2], bond_rb[b], bond_kn[b],
+                                    bond_ks[b])
+                bond_intact[b] = 0
+                bond_break_time[b] = time
+                # 1 tensile, 2 shear (the larger ratio to its limit)
+                sigma, tau = bond_sigma[b], bond_tau[b]
+                bond_break_mode[b] = 1 if sigma / bond_sc[b] >= tau / bond_tc[b] else 2
+                bond_fn[b] = 0.0
+                bond_mn[b] = 0.0
+                for r in range(3):
+                    fs[b3 + r] = 0.0
+                    mb[b3 + r] = 0.0
+                    bf[b3 + r] = 0.0
+                    bti[b3 + r] = 0.0
+                    btj[b3 + r] = 0.0
 
 
 @njit(cache=True, parallel=True)

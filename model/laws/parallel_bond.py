@@ -27,6 +27,9 @@ SPEC = dict(slot="bond", choice="parallel_bond",
                      "bending_moment_Nm_xyz", "normal_xyz"),
             source="Potyondy & Cundall (2004), Int. J. Rock Mech. Min. Sci. 41, 1329-1364")
 
+# below this spin angle per step, (cos, sin) come from their series (``spin_series``)
+SPIN_SERIES_MAX = 1e-2
+
 
 @njit(cache=True, inline="always")
 def _rotate(vx, vy, vz, kx, ky, kz, c, s):
@@ -61,28 +64,52 @@ def rotate_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, spin):
 
 
 @njit(cache=True, inline="always")
-def spin_rotation(spin):
-    """(cos, sin) of a spin angle of one time step (series to 5th order below 0.01 rad:
-    exact to round-off there, and cheaper than the library calls)."""
+def spin_series(spin):
+    """(cos, sin) of a small spin angle by their series to 5th order: exact to round-off
+    below 0.01 rad, branch-free (vectorises), wrong for large angles."""
     a2 = spin * spin
-    if abs(spin) < 1e-2:
-        return 1.0 - 0.5 * a2 + a2 * a2 / 24.0, spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
+    return 1.0 - 0.5 * a2 + a2 * a2 / 24.0, spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
+
+
+@njit(cache=True, inline="always")
+def spin_rotation(spin):
+    """(cos, sin) of a spin angle of one time step (the series below 0.01 rad: exact to
+    round-off there, and cheaper than the library calls)."""
+    if abs(spin) < SPIN_SERIES_MAX:
+        return spin_series(spin)
     return math.cos(spin), math.sin(spin)
 
 
 @njit(cache=True, inline="always")
-def carry_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, cs, ss):
-    """``rotate_to_frame`` with the spin given by its (cos, sin), without a square root.
+def half_rotation(ox, oy, oz, nx, ny, nz):
+    """The mid-step normal m = (o + n) / |o + n| of a bond whose normal turned from o to n,
+    and the rotation o -> m, which is also m -> n (the same half-angle about o x n).
 
-    The smallest rotation o -> n in Rodrigues' form with the unnormalised axis K = o x n
-    (|K| = sin, o.n = cos):  v' = cos v + K x v + K (K.v) / (1 + cos); then the spin about
-    n, v'' = cs v' + ss n x v' (its component along n is dropped with the projection).
+    Returns (mx, my, mz, kx, ky, kz, c, ic): the axis K = o x m = m x n = o x n / |o + n|,
+    unnormalised (|K| = sine of the half angle), c = o.m = m.n = |o + n| / 2 its cosine
+    and ic = 1 / (1 + c), as ``carry_half`` takes them. One square root and one division,
+    branch-free (selects only, so it vectorises). A normal reversed in one step (|o + n|
+    below 1e-12) has no defined half rotation: then m = n and no rotation (K = 0, c = 1).
     """
-    kx = oy * nz - oz * ny
-    ky = oz * nx - ox * nz
-    kz = ox * ny - oy * nx
-    c = ox * nx + oy * ny + oz * nz
-    dot = (kx * vx + ky * vy + kz * vz) / (1.0 + c)
+    mx, my, mz = ox + nx, oy + ny, oz + nz
+    ml = math.sqrt(mx * mx + my * my + mz * mz)
+    ok = ml > 1e-12
+    r = 1.0 / (ml * (2.0 + ml))    # 1 / |o + n| = (2 + ml) r and 1 / (1 + c) = 2 ml r
+    iml = (2.0 + ml) * r
+    return (mx * iml if ok else nx, my * iml if ok else ny, mz * iml if ok else nz,
+            (oy * nz - oz * ny) * iml if ok else 0.0,
+            (oz * nx - ox * nz) * iml if ok else 0.0,
+            (ox * ny - oy * nx) * iml if ok else 0.0,
+            0.5 * ml if ok else 1.0, 2.0 * ml * r if ok else 0.5)
+
+
+@njit(cache=True, inline="always")
+def carry_half(vx, vy, vz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss):
+    """Carry a vector of the plane normal to o into the plane normal to n: the rotation
+    with the unnormalised axis K (|K| = sin, cosine c, ic = 1 / (1 + c)) in Rodrigues'
+    form  v' = c v + K x v + K (K.v) / (1 + c), then the spin about n,
+    v'' = cs v' + ss n x v'; the component along n (round-off) is dropped."""
+    dot = (kx * vx + ky * vy + kz * vz) * ic
     ux = c * vx + (ky * vz - kz * vy) + kx * dot
     uy = c * vy + (kz * vx - kx * vz) + ky * dot
     uz = c * vz + (kx * vy - ky * vx) + kz * dot
@@ -94,16 +121,27 @@ def carry_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, cs, ss):
 
 
 @njit(cache=True, inline="always")
+def carry_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, cs, ss):
+    """``rotate_to_frame`` with the spin given by its (cos, sin), without a square root:
+    the smallest rotation o -> n with the unnormalised axis K = o x n (|K| = sin,
+    o.n = cos), see ``carry_half``."""
+    c = ox * nx + oy * ny + oz * nz
+    return carry_half(vx, vy, vz, oy * nz - oz * ny, oz * nx - ox * nz, ox * ny - oy * nx,
+                      c, 1.0 / (1.0 + c), nx, ny, nz, cs, ss)
+
+
+@njit(cache=True, inline="always")
 def bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb):
-    """(sigma_max, tau_max) of a bond: tension positive."""
+    """(sigma_max, tau_max) of a bond: tension positive.
+
+    sigma = -F_n / A + |M_b| R_B / I and tau = |F_s| / A + |M_n| R_B / J with
+    I = A R_B^2 / 4 and J = A R_B^2 / 2, written over the common 1 / (A R_B): one
+    division (this runs for every bond every step)."""
     area = math.pi * rb * rb
-    polar = 0.5 * math.pi * rb ** 4
-    inertia = 0.5 * polar
+    r = 1.0 / (area * rb)
     fs = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
     mb = math.sqrt(mbx * mbx + mby * mby + mbz * mbz)
-    sigma = -fn / area + mb * rb / inertia
-    tau = fs / area + abs(mn) * rb / polar
-    return sigma, tau
+    return (4.0 * mb - fn * rb) * r, (fs * rb + 2.0 * abs(mn)) * r
 
 
 @njit(cache=True, inline="always")
