@@ -215,6 +215,7 @@ BOND_FASTMATH = {"contract", "arcp", "nsz"}
 # Bonds are processed in blocks of BOND_BLOCK bonds, prange over the blocks: the blocks
 # depend only on the bond count, and every bond writes only its own slots.
 BOND_BLOCK = 64
+BOND_GROUPS = 32  # blocks are split into at most this many groups (prange items)
 # Rows of a block's scratch array (one column per bond of the block). Read: relative
 # position and velocity, spins, radii (-> lever arms), the bond's stored state and
 # parameters (suffix 0: state at the start of the step). Geometry: stretch, normal n, mid
@@ -293,255 +294,260 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     gives inf/nan, which the health check catches, instead of an exception).
     """
     nb = bond_i.shape[0]
-    for blk in prange((nb + BOND_BLOCK - 1) // BOND_BLOCK):
-        b0 = blk * BOND_BLOCK
-        m_all = min(BOND_BLOCK, nb - b0)
-        # 0. the intact bonds of the block (the others get zero force and keep their
-        # state); the block's columns are those bonds
+    nblk = (nb + BOND_BLOCK - 1) // BOND_BLOCK
+    ngrp = min(nblk, BOND_GROUPS)
+    # prange over fixed groups of blocks, each with its scratch allocated once (two
+    # allocations per block cost 9 % of the bonded_cylinder step)
+    for g in prange(ngrp):
         idx = np.empty(BOND_BLOCK, np.int64)
-        m = 0
-        for b in range(b0, b0 + m_all):
-            be[b] = 0.0
-            if bond_intact[b] != 0:
-                idx[m] = b
-                m += 1
-            else:
-                for r in range(3 * b, 3 * b + 3):
-                    bf[r] = 0.0
-                    bti[r] = 0.0
-                    btj[r] = 0.0
-        if m == 0:
-            continue
         q = np.empty((_N_ROWS, BOND_BLOCK))
-        # 1. read
-        for k in range(m):
-            b = np.uint64(idx[k])
-            i = np.uint64(bond_i[b])
-            j = np.uint64(bond_j[b])
-            i3 = i * _U3
-            j3 = j * _U3
-            q[_DX, k] = pos[i3] - pos[j3]
-            q[_DY, k] = pos[i3 + _U1] - pos[j3 + _U1]
-            q[_DZ, k] = pos[i3 + _U2] - pos[j3 + _U2]
-            q[_VX, k] = vel[i3] - vel[j3]
-            q[_VY, k] = vel[i3 + _U1] - vel[j3 + _U1]
-            q[_VZ, k] = vel[i3 + _U2] - vel[j3 + _U2]
-            q[_WIX, k] = omega[i3]
-            q[_WIY, k] = omega[i3 + _U1]
-            q[_WIZ, k] = omega[i3 + _U2]
-            q[_WJX, k] = omega[j3]
-            q[_WJY, k] = omega[j3 + _U1]
-            q[_WJZ, k] = omega[j3 + _U2]
-            q[_LI, k] = radius[i]
-            q[_LJ, k] = radius[j]
-            b3 = b * _U3
-            q[_FN0, k] = bond_fn[b]
-            q[_MN0, k] = bond_mn[b]
-            q[_FSX0, k] = fs[b3]
-            q[_FSY0, k] = fs[b3 + _U1]
-            q[_FSZ0, k] = fs[b3 + _U2]
-            q[_MBX0, k] = mb[b3]
-            q[_MBY0, k] = mb[b3 + _U1]
-            q[_MBZ0, k] = mb[b3 + _U2]
-            q[_OX, k] = nrm[b3]
-            q[_OY, k] = nrm[b3 + _U1]
-            q[_OZ, k] = nrm[b3 + _U2]
-            q[_RB, k] = bond_rb[b]
-            q[_KN, k] = bond_kn[b]
-            q[_KS, k] = bond_ks[b]
-            q[_SC, k] = bond_sc[b]
-            q[_TC, k] = bond_tc[b]
-        # 2. geometry
-        for k in range(m):
-            dx, dy, dz = q[_DX, k], q[_DY, k], q[_DZ, k]
-            # Normal increment: the exact change of the centre distance in this step. The
-            # drift moved the centres by vel * dt, so the old separation is d - (v_i - v_j)
-            # dt and d^2 - d_old^2 = 2 d.D - D.D with D = (v_i - v_j) dt. Projecting the
-            # relative velocity on the end-of-step normal (vn dt) instead is wrong at first
-            # order when the bond turns: a pair spinning at W creeps together by
-            # ~ d (W dt)^2 / 2 a step while its force stays that of the unstretched bond,
-            # and energy is not conserved.
-            Dx, Dy, Dz = q[_VX, k] * dt, q[_VY, k] * dt, q[_VZ, k] * dt
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
-            r = 1.0 / (d * (d + d_old))    # 1 / d = (d + d_old) r, 1 / (d + d_old) = d r
-            q[_STRETCH, k] = ((2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz))
-                              * d * r)
-            inv_d = (d + d_old) * r
-            nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
-            # lever arms to the bond centre: c_i = -n li, c_j = n lj (li = r_i + gap / 2)
-            half_gap = 0.5 * (d - q[_LI, k] - q[_LJ, k])
-            q[_LI, k] += half_gap
-            q[_LJ, k] += half_gap
-            mx, my, mz, kx, ky, kz, c, ic = half_rotation(q[_OX, k], q[_OY, k], q[_OZ, k],
-                                                          nx, ny, nz)
-            # each frame change carries half the mean spin about the bond axis
-            spin = 0.25 * ((q[_WIX, k] + q[_WJX, k]) * mx + (q[_WIY, k] + q[_WJY, k]) * my
-                           + (q[_WIZ, k] + q[_WJZ, k]) * mz) * dt
-            q[_CS, k], q[_SS, k] = spin_series(spin)
-            q[_SPIN, k] = spin
-            q[_NX, k], q[_NY, k], q[_NZ, k] = nx, ny, nz
-            q[_MX, k], q[_MY, k], q[_MZ, k] = mx, my, mz
-            q[_KX, k], q[_KY, k], q[_KZ, k] = kx, ky, kz
-            q[_C, k], q[_IC, k] = c, ic
-        # 3. large spins (spin_rotation, written out)
-        for k in range(m):
-            spin = q[_SPIN, k]
-            if abs(spin) >= SPIN_SERIES_MAX:
-                q[_CS, k] = math.cos(spin)
-                q[_SS, k] = math.sin(spin)
-        # 4. increments, stresses, force and torques
-        for k in range(m):
-            nx, ny, nz = q[_NX, k], q[_NY, k], q[_NZ, k]
-            mx, my, mz = q[_MX, k], q[_MY, k], q[_MZ, k]
-            kx, ky, kz, c, ic = q[_KX, k], q[_KY, k], q[_KZ, k], q[_C, k], q[_IC, k]
-            cs, ss = q[_CS, k], q[_SS, k]
-            li, lj = q[_LI, k], q[_LJ, k]
-            wix, wiy, wiz = q[_WIX, k], q[_WIY, k], q[_WIZ, k]
-            wjx, wjy, wjz = q[_WJX, k], q[_WJY, k], q[_WJZ, k]
-            # relative velocity at the bond centre: v_i - v_j + w_i x (-m li) - w_j x (m lj)
-            sx = -(wix * li + wjx * lj)
-            sy = -(wiy * li + wjy * lj)
-            sz = -(wiz * li + wjz * lj)
-            vx = q[_VX, k] + (sy * mz - sz * my)
-            vy = q[_VY, k] + (sz * mx - sx * mz)
-            vz = q[_VZ, k] + (sx * my - sy * mx)
-            vm = vx * mx + vy * my + vz * mz
-            wx = wix - wjx
-            wy = wiy - wjy
-            wz = wiz - wjz
-            wn = wx * mx + wy * my + wz * mz
-            fn0, mn0 = q[_FN0, k], q[_MN0, k]
-            fsx0, fsy0, fsz0 = q[_FSX0, k], q[_FSY0, k], q[_FSZ0, k]
-            mbx0, mby0, mbz0 = q[_MBX0, k], q[_MBY0, k], q[_MBZ0, k]
-            fsx, fsy, fsz = carry_half(fsx0, fsy0, fsz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
-            mbx, mby, mbz = carry_half(mbx0, mby0, mbz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
-            rb = q[_RB, k]
-            area = math.pi * rb * rb
-            polar = 0.5 * area * rb * rb
-            kn = q[_KN, k]
-            ks = q[_KS, k]
-            fn = fn0 - kn * area * q[_STRETCH, k]
-            g = ks * area * dt
-            fsx -= g * (vx - vm * mx)
-            fsy -= g * (vy - vm * my)
-            fsz -= g * (vz - vm * mz)
-            mn = mn0 - ks * polar * wn * dt
-            h = kn * 0.5 * polar * dt
-            mbx -= h * (wx - wn * mx)
-            mby -= h * (wy - wn * my)
-            mbz -= h * (wz - wn * mz)
-            fsx, fsy, fsz = carry_half(fsx, fsy, fsz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
-            mbx, mby, mbz = carry_half(mbx, mby, mbz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
-            sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
-            # torques: lever c_i x F_s = -li n x F_s on i, c_j x (-F_s) = -lj n x F_s on j,
-            # plus the twisting and bending moments (opposite on j)
-            qx, qy, qz = _cross(nx, ny, nz, fsx, fsy, fsz)
-            ex = mn * nx + mbx
-            ey = mn * ny + mby
-            ez = mn * nz + mbz
-            bfx = fn * nx + fsx
-            bfy = fn * ny + fsy
-            bfz = fn * nz + fsz
-            tix = ex - li * qx
-            tiy = ey - li * qy
-            tiz = ez - li * qz
-            tjx = -ex - lj * qx
-            tjy = -ey - lj * qy
-            tjz = -ez - lj * qz
-            # a bond that breaks now: its new state and stresses (the state zeroed in 6.,
-            # after the energy), its old normal
-            breaks = (sigma > q[_SC, k]) | (tau > q[_TC, k])
-            q[_BREAK, k] = 1.0 if breaks else 0.0
-            q[_SIGMA, k] = sigma
-            q[_TAU, k] = tau
-            q[_FN, k] = fn
-            q[_MN, k] = mn
-            q[_FSX, k] = fsx
-            q[_FSY, k] = fsy
-            q[_FSZ, k] = fsz
-            q[_MBX, k] = mbx
-            q[_MBY, k] = mby
-            q[_MBZ, k] = mbz
-            q[_NX, k] = q[_OX, k] if breaks else nx
-            q[_NY, k] = q[_OY, k] if breaks else ny
-            q[_NZ, k] = q[_OZ, k] if breaks else nz
-            q[_BFX, k] = bfx
-            q[_BFY, k] = bfy
-            q[_BFZ, k] = bfz
-            q[_TIX, k] = tix
-            q[_TIY, k] = tiy
-            q[_TIZ, k] = tiz
-            q[_TJX, k] = tjx
-            q[_TJY, k] = tjy
-            q[_TJZ, k] = tjz
-        # 5. write back
-        if m == m_all:
-            # every bond of the block intact: column k is bond b0 + k, vectorised
+        for blk in range(g * nblk // ngrp, (g + 1) * nblk // ngrp):
+            b0 = blk * BOND_BLOCK
+            m_all = min(BOND_BLOCK, nb - b0)
+            # 0. the intact bonds of the block (the others get zero force and keep their
+            # state); the block's columns are those bonds
+            m = 0
+            for b in range(b0, b0 + m_all):
+                be[b] = 0.0
+                if bond_intact[b] != 0:
+                    idx[m] = b
+                    m += 1
+                else:
+                    for r in range(3 * b, 3 * b + 3):
+                        bf[r] = 0.0
+                        bti[r] = 0.0
+                        btj[r] = 0.0
+            if m == 0:
+                continue
+            # 1. read
             for k in range(m):
-                b = np.uint64(b0 + k)
-                bond_fn[b] = q[_FN, k]
-                bond_mn[b] = q[_MN, k]
-                bond_sigma[b] = q[_SIGMA, k]
-                bond_tau[b] = q[_TAU, k]
+                b = np.uint64(idx[k])
+                i = np.uint64(bond_i[b])
+                j = np.uint64(bond_j[b])
+                i3 = i * _U3
+                j3 = j * _U3
+                q[_DX, k] = pos[i3] - pos[j3]
+                q[_DY, k] = pos[i3 + _U1] - pos[j3 + _U1]
+                q[_DZ, k] = pos[i3 + _U2] - pos[j3 + _U2]
+                q[_VX, k] = vel[i3] - vel[j3]
+                q[_VY, k] = vel[i3 + _U1] - vel[j3 + _U1]
+                q[_VZ, k] = vel[i3 + _U2] - vel[j3 + _U2]
+                q[_WIX, k] = omega[i3]
+                q[_WIY, k] = omega[i3 + _U1]
+                q[_WIZ, k] = omega[i3 + _U2]
+                q[_WJX, k] = omega[j3]
+                q[_WJY, k] = omega[j3 + _U1]
+                q[_WJZ, k] = omega[j3 + _U2]
+                q[_LI, k] = radius[i]
+                q[_LJ, k] = radius[j]
+                b3 = b * _U3
+                q[_FN0, k] = bond_fn[b]
+                q[_MN0, k] = bond_mn[b]
+                q[_FSX0, k] = fs[b3]
+                q[_FSY0, k] = fs[b3 + _U1]
+                q[_FSZ0, k] = fs[b3 + _U2]
+                q[_MBX0, k] = mb[b3]
+                q[_MBY0, k] = mb[b3 + _U1]
+                q[_MBZ0, k] = mb[b3 + _U2]
+                q[_OX, k] = nrm[b3]
+                q[_OY, k] = nrm[b3 + _U1]
+                q[_OZ, k] = nrm[b3 + _U2]
+                q[_RB, k] = bond_rb[b]
+                q[_KN, k] = bond_kn[b]
+                q[_KS, k] = bond_ks[b]
+                q[_SC, k] = bond_sc[b]
+                q[_TC, k] = bond_tc[b]
+            # 2. geometry
             for k in range(m):
-                b3 = np.uint64(b0 + k) * _U3
-                fs[b3] = q[_FSX, k]
-                fs[b3 + _U1] = q[_FSY, k]
-                fs[b3 + _U2] = q[_FSZ, k]
-                mb[b3] = q[_MBX, k]
-                mb[b3 + _U1] = q[_MBY, k]
-                mb[b3 + _U2] = q[_MBZ, k]
-                nrm[b3] = q[_NX, k]
-                nrm[b3 + _U1] = q[_NY, k]
-                nrm[b3 + _U2] = q[_NZ, k]
+                dx, dy, dz = q[_DX, k], q[_DY, k], q[_DZ, k]
+                # Normal increment: the exact change of the centre distance in this step. The
+                # drift moved the centres by vel * dt, so the old separation is d - (v_i - v_j)
+                # dt and d^2 - d_old^2 = 2 d.D - D.D with D = (v_i - v_j) dt. Projecting the
+                # relative velocity on the end-of-step normal (vn dt) instead is wrong at first
+                # order when the bond turns: a pair spinning at W creeps together by
+                # ~ d (W dt)^2 / 2 a step while its force stays that of the unstretched bond,
+                # and energy is not conserved.
+                Dx, Dy, Dz = q[_VX, k] * dt, q[_VY, k] * dt, q[_VZ, k] * dt
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                d_old = math.sqrt((dx - Dx) ** 2 + (dy - Dy) ** 2 + (dz - Dz) ** 2)
+                r = 1.0 / (d * (d + d_old))    # 1 / d = (d + d_old) r, 1 / (d + d_old) = d r
+                q[_STRETCH, k] = ((2.0 * (dx * Dx + dy * Dy + dz * Dz) - (Dx * Dx + Dy * Dy + Dz * Dz))
+                                  * d * r)
+                inv_d = (d + d_old) * r
+                nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
+                # lever arms to the bond centre: c_i = -n li, c_j = n lj (li = r_i + gap / 2)
+                half_gap = 0.5 * (d - q[_LI, k] - q[_LJ, k])
+                q[_LI, k] += half_gap
+                q[_LJ, k] += half_gap
+                mx, my, mz, kx, ky, kz, c, ic = half_rotation(q[_OX, k], q[_OY, k], q[_OZ, k],
+                                                              nx, ny, nz)
+                # each frame change carries half the mean spin about the bond axis
+                spin = 0.25 * ((q[_WIX, k] + q[_WJX, k]) * mx + (q[_WIY, k] + q[_WJY, k]) * my
+                               + (q[_WIZ, k] + q[_WJZ, k]) * mz) * dt
+                q[_CS, k], q[_SS, k] = spin_series(spin)
+                q[_SPIN, k] = spin
+                q[_NX, k], q[_NY, k], q[_NZ, k] = nx, ny, nz
+                q[_MX, k], q[_MY, k], q[_MZ, k] = mx, my, mz
+                q[_KX, k], q[_KY, k], q[_KZ, k] = kx, ky, kz
+                q[_C, k], q[_IC, k] = c, ic
+            # 3. large spins (spin_rotation, written out)
             for k in range(m):
-                b3 = np.uint64(b0 + k) * _U3
-                bf[b3] = q[_BFX, k]
-                bf[b3 + _U1] = q[_BFY, k]
-                bf[b3 + _U2] = q[_BFZ, k]
-                bti[b3] = q[_TIX, k]
-                bti[b3 + _U1] = q[_TIY, k]
-                bti[b3 + _U2] = q[_TIZ, k]
-                btj[b3] = q[_TJX, k]
-                btj[b3 + _U1] = q[_TJY, k]
-                btj[b3 + _U2] = q[_TJZ, k]
-        else:
-            # scattered (scalar)
+                spin = q[_SPIN, k]
+                if abs(spin) >= SPIN_SERIES_MAX:
+                    q[_CS, k] = math.cos(spin)
+                    q[_SS, k] = math.sin(spin)
+            # 4. increments, stresses, force and torques
             for k in range(m):
-                b = idx[k]
-                bond_fn[b] = q[_FN, k]
-                bond_mn[b] = q[_MN, k]
-                bond_sigma[b] = q[_SIGMA, k]
-                bond_tau[b] = q[_TAU, k]
-                for r in range(3):
-                    fs[3 * b + r] = q[_FSX + r, k]
-                    mb[3 * b + r] = q[_MBX + r, k]
-                    nrm[3 * b + r] = q[_NX + r, k]
-                    bf[3 * b + r] = q[_BFX + r, k]
-                    bti[3 * b + r] = q[_TIX + r, k]
-                    btj[3 * b + r] = q[_TJX + r, k]
-        # 6. breakage
-        for k in range(m):
-            if q[_BREAK, k] != 0.0:
-                b = idx[k]
-                b3 = 3 * b
-                be[b] = bond_energy(bond_fn[b], fs[b3], fs[b3 + 1], fs[b3 + 2], bond_mn[b],
-                                    mb[b3], mb[b3 + 1], mb[b3 + 2], bond_rb[b], bond_kn[b],
-                                    bond_ks[b])
-                bond_intact[b] = 0
-                bond_break_time[b] = time
-                # 1 tensile, 2 shear (the larger ratio to its limit)
-                sigma, tau = bond_sigma[b], bond_tau[b]
-                bond_break_mode[b] = 1 if sigma / bond_sc[b] >= tau / bond_tc[b] else 2
-                bond_fn[b] = 0.0
-                bond_mn[b] = 0.0
-                for r in range(3):
-                    fs[b3 + r] = 0.0
-                    mb[b3 + r] = 0.0
-                    bf[b3 + r] = 0.0
-                    bti[b3 + r] = 0.0
-                    btj[b3 + r] = 0.0
+                nx, ny, nz = q[_NX, k], q[_NY, k], q[_NZ, k]
+                mx, my, mz = q[_MX, k], q[_MY, k], q[_MZ, k]
+                kx, ky, kz, c, ic = q[_KX, k], q[_KY, k], q[_KZ, k], q[_C, k], q[_IC, k]
+                cs, ss = q[_CS, k], q[_SS, k]
+                li, lj = q[_LI, k], q[_LJ, k]
+                wix, wiy, wiz = q[_WIX, k], q[_WIY, k], q[_WIZ, k]
+                wjx, wjy, wjz = q[_WJX, k], q[_WJY, k], q[_WJZ, k]
+                # relative velocity at the bond centre: v_i - v_j + w_i x (-m li) - w_j x (m lj)
+                sx = -(wix * li + wjx * lj)
+                sy = -(wiy * li + wjy * lj)
+                sz = -(wiz * li + wjz * lj)
+                vx = q[_VX, k] + (sy * mz - sz * my)
+                vy = q[_VY, k] + (sz * mx - sx * mz)
+                vz = q[_VZ, k] + (sx * my - sy * mx)
+                vm = vx * mx + vy * my + vz * mz
+                wx = wix - wjx
+                wy = wiy - wjy
+                wz = wiz - wjz
+                wn = wx * mx + wy * my + wz * mz
+                fn0, mn0 = q[_FN0, k], q[_MN0, k]
+                fsx0, fsy0, fsz0 = q[_FSX0, k], q[_FSY0, k], q[_FSZ0, k]
+                mbx0, mby0, mbz0 = q[_MBX0, k], q[_MBY0, k], q[_MBZ0, k]
+                fsx, fsy, fsz = carry_half(fsx0, fsy0, fsz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
+                mbx, mby, mbz = carry_half(mbx0, mby0, mbz0, kx, ky, kz, c, ic, mx, my, mz, cs, ss)
+                rb = q[_RB, k]
+                area = math.pi * rb * rb
+                polar = 0.5 * area * rb * rb
+                kn = q[_KN, k]
+                ks = q[_KS, k]
+                fn = fn0 - kn * area * q[_STRETCH, k]
+                g = ks * area * dt
+                fsx -= g * (vx - vm * mx)
+                fsy -= g * (vy - vm * my)
+                fsz -= g * (vz - vm * mz)
+                mn = mn0 - ks * polar * wn * dt
+                h = kn * 0.5 * polar * dt
+                mbx -= h * (wx - wn * mx)
+                mby -= h * (wy - wn * my)
+                mbz -= h * (wz - wn * mz)
+                fsx, fsy, fsz = carry_half(fsx, fsy, fsz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
+                mbx, mby, mbz = carry_half(mbx, mby, mbz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss)
+                sigma, tau = bond_stresses(fn, fsx, fsy, fsz, mn, mbx, mby, mbz, rb)
+                # torques: lever c_i x F_s = -li n x F_s on i, c_j x (-F_s) = -lj n x F_s on j,
+                # plus the twisting and bending moments (opposite on j)
+                qx, qy, qz = _cross(nx, ny, nz, fsx, fsy, fsz)
+                ex = mn * nx + mbx
+                ey = mn * ny + mby
+                ez = mn * nz + mbz
+                bfx = fn * nx + fsx
+                bfy = fn * ny + fsy
+                bfz = fn * nz + fsz
+                tix = ex - li * qx
+                tiy = ey - li * qy
+                tiz = ez - li * qz
+                tjx = -ex - lj * qx
+                tjy = -ey - lj * qy
+                tjz = -ez - lj * qz
+                # a bond that breaks now: its new state and stresses (the state zeroed in 6.,
+                # after the energy), its old normal
+                breaks = (sigma > q[_SC, k]) | (tau > q[_TC, k])
+                q[_BREAK, k] = 1.0 if breaks else 0.0
+                q[_SIGMA, k] = sigma
+                q[_TAU, k] = tau
+                q[_FN, k] = fn
+                q[_MN, k] = mn
+                q[_FSX, k] = fsx
+                q[_FSY, k] = fsy
+                q[_FSZ, k] = fsz
+                q[_MBX, k] = mbx
+                q[_MBY, k] = mby
+                q[_MBZ, k] = mbz
+                q[_NX, k] = q[_OX, k] if breaks else nx
+                q[_NY, k] = q[_OY, k] if breaks else ny
+                q[_NZ, k] = q[_OZ, k] if breaks else nz
+                q[_BFX, k] = bfx
+                q[_BFY, k] = bfy
+                q[_BFZ, k] = bfz
+                q[_TIX, k] = tix
+                q[_TIY, k] = tiy
+                q[_TIZ, k] = tiz
+                q[_TJX, k] = tjx
+                q[_TJY, k] = tjy
+                q[_TJZ, k] = tjz
+            # 5. write back
+            if m == m_all:
+                # every bond of the block intact: column k is bond b0 + k, vectorised
+                for k in range(m):
+                    b = np.uint64(b0 + k)
+                    bond_fn[b] = q[_FN, k]
+                    bond_mn[b] = q[_MN, k]
+                    bond_sigma[b] = q[_SIGMA, k]
+                    bond_tau[b] = q[_TAU, k]
+                for k in range(m):
+                    b3 = np.uint64(b0 + k) * _U3
+                    fs[b3] = q[_FSX, k]
+                    fs[b3 + _U1] = q[_FSY, k]
+                    fs[b3 + _U2] = q[_FSZ, k]
+                    mb[b3] = q[_MBX, k]
+                    mb[b3 + _U1] = q[_MBY, k]
+                    mb[b3 + _U2] = q[_MBZ, k]
+                    nrm[b3] = q[_NX, k]
+                    nrm[b3 + _U1] = q[_NY, k]
+                    nrm[b3 + _U2] = q[_NZ, k]
+                for k in range(m):
+                    b3 = np.uint64(b0 + k) * _U3
+                    bf[b3] = q[_BFX, k]
+                    bf[b3 + _U1] = q[_BFY, k]
+                    bf[b3 + _U2] = q[_BFZ, k]
+                    bti[b3] = q[_TIX, k]
+                    bti[b3 + _U1] = q[_TIY, k]
+                    bti[b3 + _U2] = q[_TIZ, k]
+                    btj[b3] = q[_TJX, k]
+                    btj[b3 + _U1] = q[_TJY, k]
+                    btj[b3 + _U2] = q[_TJZ, k]
+            else:
+                # scattered (scalar)
+                for k in range(m):
+                    b = idx[k]
+                    bond_fn[b] = q[_FN, k]
+                    bond_mn[b] = q[_MN, k]
+                    bond_sigma[b] = q[_SIGMA, k]
+                    bond_tau[b] = q[_TAU, k]
+                    for r in range(3):
+                        fs[3 * b + r] = q[_FSX + r, k]
+                        mb[3 * b + r] = q[_MBX + r, k]
+                        nrm[3 * b + r] = q[_NX + r, k]
+                        bf[3 * b + r] = q[_BFX + r, k]
+                        bti[3 * b + r] = q[_TIX + r, k]
+                        btj[3 * b + r] = q[_TJX + r, k]
+            # 6. breakage
+            for k in range(m):
+                if q[_BREAK, k] != 0.0:
+                    b = idx[k]
+                    b3 = 3 * b
+                    be[b] = bond_energy(bond_fn[b], fs[b3], fs[b3 + 1], fs[b3 + 2], bond_mn[b],
+                                        mb[b3], mb[b3 + 1], mb[b3 + 2], bond_rb[b], bond_kn[b],
+                                        bond_ks[b])
+                    bond_intact[b] = 0
+                    bond_break_time[b] = time
+                    # 1 tensile, 2 shear (the larger ratio to its limit)
+                    sigma, tau = bond_sigma[b], bond_tau[b]
+                    bond_break_mode[b] = 1 if sigma / bond_sc[b] >= tau / bond_tc[b] else 2
+                    bond_fn[b] = 0.0
+                    bond_mn[b] = 0.0
+                    for r in range(3):
+                        fs[b3 + r] = 0.0
+                        mb[b3 + r] = 0.0
+                        bf[b3 + r] = 0.0
+                        bti[b3 + r] = 0.0
+                        btj[b3 + r] = 0.0
 
 
 @njit(cache=True, parallel=True)

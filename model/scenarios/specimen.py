@@ -182,8 +182,8 @@ def pack(shape=None, radius_m=0.5e-3, solid_fraction=0.59, seed=0, radius_spread
     path = cache_dir() / f"packing_{digest}.npz"
     if use_cache and path.exists():
         z = np.load(path)
-        return Packing(z["positions_m"], z["radii_m"], float(z["solid_fraction"]),
-                       float(z["shape_volume_m3"]), json.loads(str(z["meta"])))
+        return _spatially_ordered(Packing(z["positions_m"], z["radii_m"], float(z["solid_fraction"]),
+                                          float(z["shape_volume_m3"]), json.loads(str(z["meta"]))))
     from model.engine.simulation import Simulation
     rng = np.random.default_rng(seed)
     V = shape.volume()
@@ -247,7 +247,17 @@ def pack(shape=None, radius_m=0.5e-3, solid_fraction=0.59, seed=0, radius_spread
         np.savez(tmp, positions_m=pos, radii_m=radii, solid_fraction=phi, shape_volume_m3=V,
                  meta=np.array(json.dumps(meta)))
         os.replace(tmp, path)
-    return packing
+    return _spatially_ordered(packing)
+
+
+def _spatially_ordered(p):
+    """The packing with its spheres in Morton order of cells of one diameter (the engine's
+    kernels run on contiguous index ranges: neighbours at nearby indices make them faster).
+    The set of spheres, and so the packing's digest, is unchanged."""
+    from model.engine.neighbour import spatial_order
+    o = spatial_order(p.positions_m, 2.0 * float(np.max(p.radii_m))) if len(p.radii_m) else []
+    return Packing(p.positions_m[o], p.radii_m[o], p.solid_fraction, p.shape_volume_m3,
+                   dict(p.meta, order="morton"))
 
 
 def _overlap_per_particle(sim):
