@@ -6,7 +6,9 @@
 One batch run (the study's 5 segments, started at speed, same seed) per element radius, each
 with the root model coarse-grained to that radius by the scaling rule and its stored
 compression-checked correction (``model.scenarios.hammer_mill.resolution_model``; a missing
-correction is computed first, a few minutes). Writes ``DIR/resolution.csv`` (per radius:
+correction is computed first, a few minutes). ``--powder-size D`` counts as powder the
+fragments up to the equivalent diameter D at every radius (D = 3 mm: 1 element at 1.5 mm, 3
+at 1 mm), so that eta compares the same powder; by default powder is single elements. Writes ``DIR/resolution.csv`` (per radius:
 elements per segment, dt, final eta, mean shaft power, intact-bond fraction, real-time
 factor), ``DIR/resolution.png`` (eta(t) and power(t) of every radius on common axes) and each
 run's own outputs under ``DIR/r_<mm>mm/``.
@@ -23,9 +25,17 @@ import numpy as np
 from cosim.studies.mill_sweep import _plt, read_series
 
 
+def powder_elements(powder_size_m, element_radius_m):
+    """Largest fragment (elements) whose solid-volume equivalent diameter 2 r' k^(1/3) is at
+    most ``powder_size_m`` (at least 1): the same powder at every resolution."""
+    return max(1, int(math.floor((powder_size_m / (2.0 * element_radius_m)) ** 3 + 1e-9)))
+
+
 def resolution_runs(radii_m, rpm, duration_s, out_dir, n_segments=5, seed=0, root=None,
-                    progress=True):
-    """One batch run per element radius; returns the rows of resolution.csv."""
+                    progress=True, powder_size_m=None):
+    """One batch run per element radius; returns the rows of resolution.csv. With
+    ``powder_size_m`` the powder is the fragments up to that equivalent diameter at every
+    radius (else: single elements, the mill's default)."""
     from model.parameters import load_root_model
     from model.scenarios.hammer_mill import MillSettings, run_mill
     root = root or load_root_model()
@@ -35,7 +45,8 @@ def resolution_runs(radii_m, rpm, duration_s, out_dir, n_segments=5, seed=0, roo
     for r in radii_m:
         s = MillSettings(rotor_speed_rpm=float(rpm), duration_s=duration_s, n_segments=n_segments,
                          element_radius_m=float(r), seed=seed, progress=progress,
-                         snapshot_times_s=[duration_s], fragment_times_s=[duration_s])
+                         snapshot_times_s=[duration_s], fragment_times_s=[duration_s],
+                         powder_max_elements=powder_elements(powder_size_m, r) if powder_size_m else 1)
         t = time.time()
         res = run_mill(root, s, out / f"r_{r * 1e3:g}mm")
         ser, f = res.series, res.summary["final"]
@@ -44,6 +55,7 @@ def resolution_runs(radii_m, rpm, duration_s, out_dir, n_segments=5, seed=0, roo
         span = f["time_s"] - t0
         rows.append(dict(element_radius_m=float(r),
                          elements_per_segment=res.summary["elements_per_segment"],
+                         powder_max_elements=s.powder_max_elements,
                          dt_s=res.summary["dt_s"], eta=f["eta"],
                          mean_power_W=f["energy_J"] / span if span > 0 else math.nan,
                          intact_bond_fraction=f["intact_bond_fraction"],
@@ -91,9 +103,13 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=0.05, help="simulated seconds per run")
     ap.add_argument("--segments", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--powder-size", type=float, default=None,
+                    help="m: powder = fragments up to this equivalent diameter at every radius "
+                         "(default: single elements)")
     a = ap.parse_args(argv)
     radii = [float(x) for x in a.radii.split(",")]
-    rows = resolution_runs(radii, a.rpm, a.duration, a.out, a.segments, a.seed)
+    rows = resolution_runs(radii, a.rpm, a.duration, a.out, a.segments, a.seed,
+                           powder_size_m=a.powder_size)
     e = np.array([r["eta"] for r in rows])
     print(f"eta at {a.duration:g} s: " + ", ".join(f"{r['element_radius_m'] * 1e3:g} mm: {r['eta']:.4f}"
                                               for r in rows)
