@@ -892,8 +892,15 @@ class HammerMill:
         led = self.ledger()
         lab, sizes, masses = self.fragments()
         npow = int(s.powder_max_elements)
-        powder_in = float(masses[sizes <= npow].sum()) if sizes.size else 0.0
-        powder = powder_in + led["discharged_mass_kg"]
+        # powder: discharged elements and the elements of small fragments in the chamber,
+        # summed as one set with an exactly rounded sum. The set only grows (bonds never
+        # re-form), so eta never decreases, not even by round-off
+        in_powder = np.zeros(sim.n_particles, bool)
+        if sizes.size:
+            on = lab >= 0
+            in_powder[on] = sizes[lab[on]] <= npow
+        powder_in = float(math.fsum(sim.mass[in_powder]))
+        powder = float(math.fsum(sim.mass[in_powder | self.discharged]))
         fed_m = led["fed_mass_kg"]
         # Batch mode: the whole batch is the reference (the study's m0), its segments not
         # fed yet count as intact, so eta and the bond fraction are monotonic. Rate mode:
