@@ -24,7 +24,9 @@ from model.validation import ParameterError, check_range, positive, non_negative
 CHECKPOINT_VERSION = 1
 # below this many active particles a step is too short to share: the parallel regions' start
 # and join costs more than the work, so runs use one thread unless Simulation.threads is set
-PARALLEL_MIN_PARTICLES = 3000
+# below this many active particles one thread is faster (parallel start-up costs more than
+# the work); the hammer mill at 1,114 elements runs 1.78x faster on 2 threads than on 1
+PARALLEL_MIN_PARTICLES = 1000
 
 
 class SimulationUnstable(RuntimeError):

@@ -138,7 +138,7 @@ class MillSettings:
     seed: int = 0
     dt_s: float = None
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
-    threads: int = None                  # None: the engine's choice (1 below 3000 particles)
+    threads: int = None                  # None: the engine's choice (1 below 1000 particles)
     progress: bool = False
     track_energy: bool = False
     geometry_file: str = None
@@ -637,7 +637,7 @@ class HammerMill:
         ke_limit = 50.0 * 0.5 * m_all * max(2 * v_tip_max, 5.0) ** 2
         sim = Simulation(mt, gravity=(0.0, 0.0, -9.81), ke_limit_J=ke_limit, check_every=100,
                          track_energy=s.track_energy, skin_ratio=s.skin_ratio)
-        if s.threads:  # else the engine's rule: one thread below 3000 active particles
+        if s.threads:  # else the engine's rule: one thread below 1000 active particles
             import numba
             sim.threads = min(int(s.threads), numba.config.NUMBA_NUM_THREADS)
         bp = root.bond_parameters()
