@@ -39,7 +39,7 @@ def test_resume_after_kill_gives_the_same_report(tmp_path):
                                       **cp.PRESETS["tiny"]), SerialExecutor(progress=False), log=lambda m: None)
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "0.25"), cwd=ROOT, env=env,
+    p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "0.5"), cwd=ROOT, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = out / "runs"
     t0 = time.time()
@@ -87,13 +87,16 @@ def test_ctrl_c_or_kill_stops_cleanly_and_keeps_the_finished_runs(tmp_path, sig)
     signum = getattr(signal, sig)
     out = tmp_path / "int"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "0.25"), cwd=ROOT, env=env,
+    p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "1.0"), cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     runs = out / "runs"
     t0 = time.time()
     while time.time() - t0 < 120 and not (runs.is_dir() and len(list(runs.glob("*.json"))) >= 4):
         assert p.poll() is None
         time.sleep(0.05)
+    # 1 s a run: the signal lands long before the ~40 runs end, even on a loaded machine
+    # (at 0.25 s a run the campaign once finished before a starved test sent it)
+    assert p.poll() is None, "the campaign ended before it could be interrupted"
     p.send_signal(signum)  # Ctrl-C (the workers ignore it) or `kill PID`
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + signum, err
