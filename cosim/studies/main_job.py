@@ -38,6 +38,12 @@ def main(argv=None):
     print(f"   L   = {res.L_mm:.3f} mm (measured {MEASURED['L_mm']}, error {eL:+.2%})")
     print(f"   {res.n_particles} spheres, {res.n_bonds} bonds, {res.broken_bonds} broken, "
           f"{time.time() - t:.0f} s; curve, plot and VTK in {out / 'compression'}")
+    ver = (root.meta or {}).get("calibration", {}).get("verification")
+    if ver:  # one packing (seed 0) against the calibration's mean over several packings
+        print(f"   (one packing; the calibration's verification over "
+              f"{len(root.meta['calibration']['verification_seeds'])} packings: F_R = "
+              f"{ver['F_R']['mean']:.1f} +- {ver['F_R']['sd']:.1f} N, L = {ver['L']['mean']:.3f} "
+              f"+- {ver['L']['sd']:.3f} mm)")
     summary = dict(root_model=root.name, compression=dict(F_R_N=res.F_R_N, L_mm=res.L_mm,
                                                           error_F_R=eF, error_L=eL))
     if not a.skip_mill:
