@@ -87,8 +87,11 @@ def test_ctrl_c_or_kill_stops_cleanly_and_keeps_the_finished_runs(tmp_path, sig)
     signum = getattr(signal, sig)
     out = tmp_path / "int"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # a shell starts background jobs with SIGINT ignored, and Python keeps it ignored (no
+    # KeyboardInterrupt): give the campaign the default disposition, as a terminal would
     p = subprocess.Popen(_cmd(out, "--workers", "2", "--synthetic-delay", "1.0"), cwd=ROOT, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     runs = out / "runs"
     t0 = time.time()
     while time.time() - t0 < 120 and not (runs.is_dir() and len(list(runs.glob("*.json"))) >= 4):
