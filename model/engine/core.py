@@ -288,7 +288,7 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     What keeps the loops vectorisable: numba gives the arrays `noalias` only if its
     parfor alias analysis finds no alias, and it counts a bool or tuple variable copied
     to another as one (so no ``a and b`` on bools, and 3. has cos/sin written out
-    rather than a call of spin_rotation); no load inside a branch; unsigned indices
+    rather than a call of a helper that chooses between series and library); no load inside a branch; unsigned indices
     into the flat arrays (a signed index gets a negative-index wraparound select, which
     hides the stride); error_model="numpy" (no zero-division checks: a degenerate bond
     gives inf/nan, which the health check catches, instead of an exception).
@@ -390,7 +390,7 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 q[_MX, k], q[_MY, k], q[_MZ, k] = mx, my, mz
                 q[_KX, k], q[_KY, k], q[_KZ, k] = kx, ky, kz
                 q[_C, k], q[_IC, k] = c, ic
-            # 3. large spins (spin_rotation, written out)
+            # 3. large spins: library cos and sin (written out, see above)
             for k in range(m):
                 spin = q[_SPIN, k]
                 if abs(spin) >= SPIN_SERIES_MAX:

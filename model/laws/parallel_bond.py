@@ -32,52 +32,11 @@ SPIN_SERIES_MAX = 1e-2
 
 
 @njit(cache=True, inline="always")
-def _rotate(vx, vy, vz, kx, ky, kz, c, s):
-    """Rodrigues rotation of v about unit axis k by the angle with cosine c and sine s."""
-    dot = kx * vx + ky * vy + kz * vz
-    cx = ky * vz - kz * vy
-    cy = kz * vx - kx * vz
-    cz = kx * vy - ky * vx
-    return (vx * c + cx * s + kx * dot * (1.0 - c),
-            vy * c + cy * s + ky * dot * (1.0 - c),
-            vz * c + cz * s + kz * dot * (1.0 - c))
-
-
-@njit(cache=True, inline="always")
-def rotate_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, spin):
-    """Carry a vector lying in the old bond plane (normal o) into the new one (normal n).
-
-    First the smallest rotation o -> n, then a rotation by ``spin`` radians about n; a left
-    over normal component (round-off) is removed.
-    """
-    kx = oy * nz - oz * ny
-    ky = oz * nx - ox * nz
-    kz = ox * ny - oy * nx
-    s = math.sqrt(kx * kx + ky * ky + kz * kz)
-    if s > 1e-14:
-        c = ox * nx + oy * ny + oz * nz
-        vx, vy, vz = _rotate(vx, vy, vz, kx / s, ky / s, kz / s, c, s)
-    if spin != 0.0:
-        vx, vy, vz = _rotate(vx, vy, vz, nx, ny, nz, math.cos(spin), math.sin(spin))
-    d = vx * nx + vy * ny + vz * nz
-    return vx - d * nx, vy - d * ny, vz - d * nz
-
-
-@njit(cache=True, inline="always")
 def spin_series(spin):
     """(cos, sin) of a small spin angle by their series to 5th order: exact to round-off
     below 0.01 rad, branch-free (vectorises), wrong for large angles."""
     a2 = spin * spin
     return 1.0 - 0.5 * a2 + a2 * a2 / 24.0, spin * (1.0 - a2 / 6.0 + a2 * a2 / 120.0)
-
-
-@njit(cache=True, inline="always")
-def spin_rotation(spin):
-    """(cos, sin) of a spin angle of one time step (the series below 0.01 rad: exact to
-    round-off there, and cheaper than the library calls)."""
-    if abs(spin) < SPIN_SERIES_MAX:
-        return spin_series(spin)
-    return math.cos(spin), math.sin(spin)
 
 
 @njit(cache=True, inline="always")
@@ -118,16 +77,6 @@ def carry_half(vx, vy, vz, kx, ky, kz, c, ic, nx, ny, nz, cs, ss):
     wz = cs * uz + ss * (nx * uy - ny * ux)
     d = wx * nx + wy * ny + wz * nz
     return wx - d * nx, wy - d * ny, wz - d * nz
-
-
-@njit(cache=True, inline="always")
-def carry_to_frame(vx, vy, vz, ox, oy, oz, nx, ny, nz, cs, ss):
-    """``rotate_to_frame`` with the spin given by its (cos, sin), without a square root:
-    the smallest rotation o -> n with the unnormalised axis K = o x n (|K| = sin,
-    o.n = cos), see ``carry_half``."""
-    c = ox * nx + oy * ny + oz * nz
-    return carry_half(vx, vy, vz, oy * nz - oz * ny, oz * nx - ox * nz, ox * ny - oy * nx,
-                      c, 1.0 / (1.0 + c), nx, ny, nz, cs, ss)
 
 
 @njit(cache=True, inline="always")

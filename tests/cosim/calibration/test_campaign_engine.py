@@ -45,8 +45,8 @@ def test_calibrated_default_lands_within_the_reported_spread(tmp_path):
     import numba
     numba.set_num_threads(1)
     root = load_root_model()
-    if root.name != "astragalus_root_calibrated":
-        pytest.skip("no calibrated root model yet: run `python -m cosim.calibration.campaign` (see its doc)")
+    # the committed calibrated model is the loader's default
+    assert root.name == "astragalus_root_calibrated", root.source_path
     cal = root.meta["calibration"]
     s = dict(cal["settings"])
     seed = cal["verification_seeds"][0]
