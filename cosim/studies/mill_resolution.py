@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.studies.mill_sweep import _plt, read_series
+from cosim.studies.mill_sweep import _plt, mean_power_W, read_series
 
 
 def powder_elements(powder_size_m, element_radius_m):
@@ -49,15 +49,12 @@ def resolution_runs(radii_m, rpm, duration_s, out_dir, n_segments=5, seed=0, roo
                          powder_max_elements=powder_elements(powder_size_m, r) if powder_size_m else 1)
         t = time.time()
         res = run_mill(root, s, out / f"r_{r * 1e3:g}mm")
-        ser, f = res.series, res.summary["final"]
-        fed = ser["fed_mass_kg"] > 0
-        t0 = float(ser["time_s"][fed][0]) if fed.any() else 0.0
-        span = f["time_s"] - t0
+        f = res.summary["final"]
         rows.append(dict(element_radius_m=float(r),
                          elements_per_segment=res.summary["elements_per_segment"],
                          powder_max_elements=s.powder_max_elements,
                          dt_s=res.summary["dt_s"], eta=f["eta"],
-                         mean_power_W=f["energy_J"] / span if span > 0 else math.nan,
+                         mean_power_W=mean_power_W(res),
                          intact_bond_fraction=f["intact_bond_fraction"],
                          specific_energy_kWh_t=f["specific_energy_kWh_t"],
                          real_time_factor=res.summary["real_time_factor"],

@@ -97,6 +97,15 @@ def plot_run(out_dir, title=None):
     return out / "mill_timeseries.png"
 
 
+def mean_power_W(res):
+    """Mean shaft power of a run (W): its energy over the time since the first feed."""
+    ser, f = res.series, res.summary["final"]
+    fed = ser["fed_mass_kg"] > 0
+    t0 = float(ser["time_s"][fed][0]) if fed.any() else 0.0
+    span = f["time_s"] - t0
+    return f["energy_J"] / span if span > 0 else math.nan
+
+
 def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seed=0, root=None,
           progress=True, **settings):
     """One batch run per rotor speed; returns the rows of sweep.csv."""
@@ -112,16 +121,12 @@ def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seed=0
                          progress=progress, snapshot_times_s=[], **settings)
         t = time.time()
         res = run_mill(root, s, out / f"rpm_{rpm:g}")
-        ser = res.series
         f = res.summary["final"]
-        fed = ser["fed_mass_kg"] > 0
-        t0 = float(ser["time_s"][fed][0]) if fed.any() else 0.0
-        dt = f["time_s"] - t0
+        power = mean_power_W(res)
         rows.append(dict(rotor_speed_rpm=float(rpm), tip_speed_m_s=res.summary["tip_speed_m_s"],
                          eta=f["eta"], eta_discharged=f["eta_discharged"],
-                         mean_power_W=f["energy_J"] / dt if dt > 0 else math.nan,
-                         mean_torque_Nm=f["energy_J"] / dt / (rpm * 2 * math.pi / 60)
-                         if dt > 0 and rpm > 0 else math.nan,
+                         mean_power_W=power,
+                         mean_torque_Nm=power / (rpm * 2 * math.pi / 60) if rpm > 0 else math.nan,
                          energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
                          intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
                          duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
