@@ -3,7 +3,9 @@
 numba's on-disk cache is keyed by the file that holds a jitted function, not by the files of
 the functions it inlines, so editing a law would silently keep the old compiled kernel. The
 cache therefore lives in a folder named by a hash of all kernel sources (set before numba is
-imported): ``$NUMBA_CACHE_DIR/<hash>`` or ``<repo>/.numba_cache/<hash>``.
+imported, or in numba's config when a script imported numba first; else numba would use the
+``__pycache__`` folders beside the sources, with exactly that staleness):
+``$NUMBA_CACHE_DIR/<hash>`` or ``<repo>/.numba_cache/<hash>``.
 """
 import hashlib
 import os
@@ -27,5 +29,7 @@ def _kernel_cache_dir():
     return str(Path(base) / h.hexdigest()[:12])
 
 
-if "numba" not in sys.modules:
-    os.environ["NUMBA_CACHE_DIR"] = _kernel_cache_dir()
+os.environ["NUMBA_CACHE_DIR"] = _kernel_cache_dir()
+if "numba" in sys.modules:  # read at decoration time, so this still holds for our kernels
+    from numba.core import config as _numba_config
+    _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]

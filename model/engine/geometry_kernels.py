@@ -84,7 +84,10 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
             buf[0, 6] = pz - dist * nz
             return 1
         return 0
-    if t == 1:  # cylinder about body z: param = (radius, half_length, inside)
+    if t == 1:  # cylinder about body z: param = (radius, half_length, inside,
+        #          opening half width (0: none), opening half length, opening offset); the
+        #          opening is a window on the body +x side, |y - offset| < half width: no
+        #          contact where the contact point is in it
         bx, by, bz = to_body(R, o, px, py, pz)
         rc = wall_param[w, 0]
         if abs(bz) > wall_param[w, 1]:
@@ -101,6 +104,9 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
         if delta <= 0.0 or delta >= 2.0 * r:
             return 0
         ux, uy = bx / rho, by / rho
+        if wall_param[w, 3] > 0.0 and ux > 0.0 and abs(rc * uy - wall_param[w, 5]) < wall_param[w, 3] \
+                and abs(bz) < wall_param[w, 4]:
+            return 0
         nx, ny, nz = to_world_vec(R, sgn * ux, sgn * uy, 0.0)
         qx, qy, qz = to_world_vec(R, rc * ux, rc * uy, bz)
         buf[0, 0] = delta

@@ -27,6 +27,7 @@ CHECKPOINT_VERSION = 1
 # below this many active particles one thread is faster (parallel start-up costs more than
 # the work); the hammer mill at 1,114 elements runs 1.78x faster on 2 threads than on 1
 PARALLEL_MIN_PARTICLES = 1000
+WALL_PARAMS = 6  # per wall: plane normal | cylinder radius, half length, inside, opening
 
 
 class SimulationUnstable(RuntimeError):
@@ -111,7 +112,7 @@ class Simulation:
         self.wall_R = np.zeros((0, 3, 3))
         self.wall_vel = np.zeros((0, 3))
         self.wall_omega = np.zeros((0, 3))
-        self.wall_param = np.zeros((0, 4))
+        self.wall_param = np.zeros((0, WALL_PARAMS))
         self._prepared = False
         self._stable = None
 
@@ -284,7 +285,7 @@ class Simulation:
         self.wall_R = np.concatenate([self.wall_R, np.asarray(R, float)[None]])
         self.wall_vel = np.vstack([self.wall_vel, np.zeros((1, 3))])
         self.wall_omega = np.vstack([self.wall_omega, np.zeros((1, 3))])
-        p = np.zeros(4)
+        p = np.zeros(WALL_PARAMS)
         p[:len(param)] = param
         self.wall_param = np.vstack([self.wall_param, p[None]])
         self._prepared = False
@@ -299,12 +300,42 @@ class Simulation:
         return self._add_wall(name, "plane", 0, material, point, np.eye(3), n / np.linalg.norm(n))
 
     def add_cylinder(self, name, center, axis, radius_m, length_m=math.inf, inside=True,
-                     material="steel"):
-        """Analytic cylinder; ``inside=True`` keeps particles inside it."""
+                     material="steel", opening_direction=None, opening_width_m=0.0,
+                     opening_length_m=math.inf, opening_offset_m=0.0):
+        """Analytic cylinder; ``inside=True`` keeps particles inside it.
+
+        An opening (a window cut through the wall, e.g. where a feed chute joins a
+        chamber) is the wall's intersection with a prism along ``opening_direction`` (a
+        vector perpendicular to the axis, from the axis towards the window),
+        ``opening_width_m`` wide across it and ``opening_length_m`` long along the axis
+        (centred on ``center``); ``opening_offset_m`` moves the prism's middle plane across
+        (towards axis x opening_direction), so a vertical chute beside the top of a
+        horizontal drum is ``opening_direction`` up with an offset. The wall has no
+        contact where its contact point lies inside the window; close the window's edges
+        with other walls (the chute's)."""
         positive(f"{name}.radius_m", radius_m, "m")
         positive(f"{name}.length_m", length_m, "m")
-        return self._add_wall(name, "cylinder", 1, material, center, _rotation_to(axis),
-                              (radius_m, 0.5 * length_m, 1.0 if inside else 0.0))
+        R = _rotation_to(axis)
+        if opening_direction is not None:
+            check_range(f"{name}.opening_width_m", opening_width_m, 0.0, 2.0 * radius_m,
+                        lo_open=True, hi_open=True, unit="m")
+            check_range(f"{name}.opening_offset_m", opening_offset_m,
+                        -radius_m + 0.5 * opening_width_m, radius_m - 0.5 * opening_width_m,
+                        unit="m")
+            positive(f"{name}.opening_length_m", opening_length_m, "m")
+            d = np.asarray(opening_direction, float)
+            z = R[:, 2]
+            d = d - (d @ z) * z
+            if not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-9:
+                raise ParameterError(f"wall {name!r}: opening_direction must be a non-zero "
+                                     f"vector perpendicular to the axis")
+            x = d / np.linalg.norm(d)  # body x: the window's centre; body y across it
+            R = np.column_stack([x, np.cross(z, x), z])
+            param = (radius_m, 0.5 * length_m, 1.0 if inside else 0.0,
+                     0.5 * opening_width_m, 0.5 * opening_length_m, opening_offset_m)
+        else:
+            param = (radius_m, 0.5 * length_m, 1.0 if inside else 0.0)
+        return self._add_wall(name, "cylinder", 1, material, center, R, param)
 
     def add_mesh(self, name, mesh, material, origin=(0.0, 0.0, 0.0)):
         """Triangle mesh given in world coordinates at t = 0; it moves rigidly about
@@ -625,6 +656,13 @@ class Simulation:
                 rc = self.wall_param[w.index, 0]
                 delta = self.radius - (rc - rho if self.wall_param[w.index, 2] > 0.5 else rho - rc)
                 delta[np.abs(b[:, 2]) > self.wall_param[w.index, 1]] = 0.0
+                hw, hl = self.wall_param[w.index, 3], self.wall_param[w.index, 4]
+                if hw > 0:  # no contact inside the opening (contact point in the window)
+                    off = self.wall_param[w.index, 5]
+                    win = (b[:, 0] > 0) & \
+                        (np.abs(rc * b[:, 1] / np.maximum(rho, 1e-300) - off) < hw) & \
+                        (np.abs(b[:, 2]) < hl)
+                    delta[win] = 0.0
             else:
                 continue  # meshes: not included (use planes for ledger tests)
             sel = (delta > 0) & (self.active > 0)
@@ -713,6 +751,8 @@ class Simulation:
                   ke_limit_J=meta["ke_limit_J"], check_every=meta["check_every"])
         for k in cls._STATE + cls._STATIC:
             setattr(sim, k, np.array(z[k]))
+        if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings
+            sim.wall_param = np.pad(sim.wall_param, ((0, 0), (0, WALL_PARAMS - sim.wall_param.shape[1])))
         sim.walls = []
         for k, w in enumerate(meta["walls"]):
             mesh = (np.array(z[f"mesh_{k}_vertices"]), np.array(z[f"mesh_{k}_faces"])) \

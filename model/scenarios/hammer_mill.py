@@ -10,12 +10,15 @@ JSON summary and, when ``cosim`` and matplotlib are importable, the plots into D
 
 Geometry: ``model.scenarios.mill_geometry`` (parametric parts or STL files).
 
-Feed. Bonded root segments (14 mm x 37.5 mm, the root model's packing and bonds) enter the
-chamber through the inlet opening at the top, lying along the shaft, with a downward speed
-(``feed_speed_m_s``, the chute's exit speed). A segment enters only when no hammer and no
-other particle is in its way (it waits otherwise). Every segment a run may need is created
-at the start, inactive and parked far outside the chamber; feeding one moves it to the
-inlet and activates it (the engine has no "add particles mid-run"). Batch mode: ``n_segments``
+Feed. Bonded root segments (14 mm x 37.5 mm, the root model's packing and bonds) are
+released at the top of the feed chute (``model.scenarios.mill_geometry``), lying along the
+shaft, with a speed ``feed_speed_m_s`` down the chute (default 2 m/s: dropped from about
+0.2 m, a hopper above the chute), and fall through the inlet opening into the chamber. A segment is released only when it would overlap no element (and, for a
+release point within the hammers' reach, no hammer); it waits otherwise. The chute keeps
+the release place out of the debris' reach, so the feed does not starve at high rotor
+speed. Every segment a run may need is created at the start, inactive and parked far
+outside the chamber; feeding one moves it to the release point and activates it (the
+engine has no "add particles mid-run"). Batch mode: ``n_segments``
 (default 5, the study's batch) one after the other, ``batch_interval_s`` apart, from
 ``feed_start_s`` (default: when the rotor has reached speed, as in the study). Rate mode:
 one segment every m_segment / ``feed_rate_kg_s`` seconds. The fed mass counts fed segments
@@ -123,7 +126,7 @@ class MillSettings:
     feed_rate_kg_s: float = None
     feed_start_s: float = None           # None: when the rotor reaches speed
     batch_interval_s: float = 0.004
-    feed_speed_m_s: float = 1.0
+    feed_speed_m_s: float = 2.0          # release speed down the chute: a drop of ~0.2 m
     element_radius_m: float = DEFAULT_ELEMENT_RADIUS_M
     coarse_grain: float = None           # alternative to element_radius_m: s = r' / r
     resolution_correction: str = "auto"  # auto | none | require
@@ -726,7 +729,7 @@ class HammerMill:
         c = self.parts.inlet_center_m
         margin = 1.0 * self.r_el
         reach = self.template_extent + margin
-        if check_rotor and len(self.rotor_points):
+        if check_rotor and self._rotor_can_block and len(self.rotor_points):
             R = sim.wall_R[self.rotor_index]
             o = sim.wall_origin[self.rotor_index]
             w = self.rotor_points @ R.T + o
@@ -753,19 +756,21 @@ class HammerMill:
         return True
 
     def _check_inlet(self):
-        """The entry place must be free of the fixed walls (one-off check)."""
+        """The release place must be free of the fixed walls (one-off check)."""
         c = self.parts.inlet_center_m
         pos = np.concatenate([t + c for t in self.templates])
         r = self.sim.radius[np.concatenate([np.arange(a, b) for a, b in self.seg_range])]
-        if self.parts.outside(pos).any():
-            raise ParameterError(f"the inlet entry point {c.tolist()} m does not leave room for a "
-                                 f"segment inside the chamber")
-        if self.parts.chamber_mesh is None:
-            rho = np.hypot(pos[:, 0], pos[:, 2])
-            if np.any(rho + r > self.parts.chamber_radius_m) or np.any(
-                    np.abs(pos[:, 1]) + r > self.parts.half_width_m):
-                raise ParameterError("a segment at the inlet entry point would overlap the chamber wall")
-        for m in (self.parts.teeth_mesh, self.parts.screen_mesh):
+        p = self.parts
+        if p.outside(pos).any():
+            raise ParameterError(f"the inlet release point {c.tolist()} m does not leave room "
+                                 f"for a segment inside the mill")
+        if p.chamber_mesh is None:
+            inside_chute = (np.abs(pos @ p.chute_tangent - p.chute_offset_m) + r < p.chute_half_width_m) & \
+                (pos @ p.chute_axis + r < p.chute_top_m) & (np.abs(pos[:, 1]) + r < p.half_width_m)
+            if not inside_chute.all():
+                raise ParameterError("a segment at the inlet release point would overlap the "
+                                     "feed chute's walls")
+        for m in (p.teeth_mesh, p.screen_mesh):
             if m is None:
                 continue
             t = m.triangles
@@ -773,14 +778,18 @@ class HammerMill:
             d = np.hypot(cen[:, 0] - c[0], cen[:, 2] - c[2])
             if np.any((d < self.template_extent + np.linalg.norm(t[:, 0] - cen, axis=1)) &
                       (np.abs(cen[:, 1] - c[1]) < self.template_half_length)):
-                raise ParameterError(f"the inlet entry point {np.round(c, 4).tolist()} m is "
+                raise ParameterError(f"the inlet release point {np.round(c, 4).tolist()} m is "
                                      f"blocked by {m.name}: widen the inlet gap in the ring")
+        # a release point within the hammers' reach must wait for them to pass
+        self._rotor_can_block = bool(np.linalg.norm(c[[0, 2]]) - self.template_extent
+                                     - 2 * self.r_el < p.rotor_max_radius_m)
 
     def _spawn(self, k):
         sim = self.sim
         a, b = self.seg_range[k]
         sim.pos[a:b] = self.templates[k] + self.parts.inlet_center_m
-        sim.vel[a:b] = np.array([0.0, 0.0, -self.settings.feed_speed_m_s])
+        down = -self.parts.chute_axis if self.parts.chute_axis is not None else np.array([0.0, 0.0, -1.0])
+        sim.vel[a:b] = self.settings.feed_speed_m_s * down
         sim.omega[a:b] = 0.0
         sim.active[a:b] = 1
         bsel = self.bond_seg == k

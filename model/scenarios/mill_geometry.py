@@ -24,11 +24,17 @@ Parts (each replaceable by an STL file given in the same world frame, shaft on t
   a wall like the rest of the chamber; the scenario removes powder that reaches it (see
   ``model.scenarios.hammer_mill``). STL: a closed (thin solid) mesh, added as a static
   wall; an STL chamber needs an STL screen.
-- inlet: an opening in the toothed ring at the top (no teeth over ``width_m``). The feed
-  chute above it is not modelled (the analytic chamber wall is closed): a segment enters
-  the chamber through the opening, placed just inside the wall at ``center_deg`` lying
-  along the shaft, when no hammer and no other particle is in the way. With STL parts,
-  ``center_m`` gives the segment's entry point.
+- inlet: a vertical feed chute above the chamber, ``width_m`` wide (along x, its middle
+  ``offset_m`` from the shaft towards +x, the side where the hammers run down into the
+  chamber, so they draw the feed in rather than throw it back up) and the chamber's width
+  along the shaft; its two side walls (thin plates, one static mesh) rise from the chamber
+  wall to a lid (a plane) ``chute_height_m`` above the top of the chamber, the end walls
+  close it along the shaft, and the chamber wall is open where the chute meets it (no
+  teeth there). A segment is released at the top of the chute lying along the shaft and
+  falls in; elements thrown back into the chute stay in the mill (they count as mass in the
+  chamber) and fall again. The chute keeps the release place out of the debris' reach: a
+  segment waits only while its place at the top is occupied. With STL parts,
+  ``center_m`` gives the segment's release point (model the chute in the chamber STL).
 
 Meshes are built with triangles no longer than about ``mesh_edge_m`` so the engine's
 per-wall cell grid stays fine (a few triangles per cell).
@@ -83,7 +89,7 @@ class RingSpec:
     tooth_height_m: float = 0.003
     tooth_width_m: float = 0.004
     tooth_pitch_deg: float = 10.0
-    arcs_deg: list = field(default_factory=lambda: [[-30.0, 80.0], [100.0, 210.0]])
+    arcs_deg: list = field(default_factory=lambda: [[-30.0, 40.0], [90.0, 210.0]])
     stl: str | None = None
     stl_units: str = "mm"
 
@@ -99,8 +105,10 @@ class ScreenSpec:
 
 @dataclass
 class InletSpec:
-    center_deg: float = 90.0
-    width_m: float = 0.024
+    offset_m: float = 0.035
+    width_m: float = 0.044
+    chute_height_m: float = 0.04
+    chute_wall_m: float = 0.003
     center_m: list | None = None
 
 
@@ -217,6 +225,11 @@ class MillGeometry:
                                      "(x, y, z in m)")
             check_range("inlet.width_m", i.width_m, SEGMENT_DIAMETER_M, c.inner_diameter_m,
                         unit="m")
+            check_range("inlet.chute_height_m", i.chute_height_m, SEGMENT_DIAMETER_M, 1.0,
+                        unit="m")
+            lim = self.chamber_radius_m - 0.5 * i.width_m
+            check_range("inlet.offset_m", i.offset_m, -lim, lim, unit="m")
+            check_range("inlet.chute_wall_m", i.chute_wall_m, 0.0, 0.05, lo_open=True, unit="m")
         elif len(i.center_m) != 3:
             raise ParameterError(f"inlet.center_m = {i.center_m!r} must be 3 numbers (m)")
         for sec in ("chamber", "rotor", "toothed_ring", "screen"):
@@ -276,11 +289,15 @@ def _grid_quad(o, u, v, nu, nv):
     return pts, tri
 
 
-def box_mesh(lo, hi, max_edge, name="box"):
-    """Closed box with outward normals and triangles no longer than ~max_edge."""
+def box_mesh(lo, hi, max_edge, name="box", divisions=(None, None, None)):
+    """Closed box with outward normals and triangles no longer than ~max_edge (or
+    ``divisions`` along x, y, z where given)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     d = hi - lo
     n = np.maximum(1, np.ceil(d / max_edge).astype(int))
+    for k, nk in enumerate(divisions):
+        if nk is not None:
+            n[k] = int(nk)
     ex, ey, ez = np.diag(d)
     faces = [(lo, ez, ey, n[2], n[1]), (lo + ex, ey, ez, n[1], n[2]),
              (lo, ex, ez, n[0], n[2]), (lo + ey, ez, ex, n[2], n[0]),
@@ -390,13 +407,28 @@ class MillParts:
     screen_mesh: TriMesh | None      # STL screen (else the arc of the analytic wall)
     screen_center_rad: float
     screen_half_span_rad: float
-    inlet_center_m: np.ndarray
+    inlet_center_m: np.ndarray       # a segment's centre where it is released
     rotor_min_radius_m: float
     rotor_max_radius_m: float
     teeth_min_radius_m: float
     wall_min_radius_m: float         # closest approach of the fixed walls to the shaft axis
     teeth_inside_volume_m3: float = 0.0  # parametric teeth: the part inside the chamber
+    chute_mesh: TriMesh | None = None    # analytic chamber: the feed chute's side walls
+    chute_axis: np.ndarray | None = None     # unit vector up the chute
+    chute_tangent: np.ndarray | None = None  # across the chute (in the rotor plane)
+    chute_offset_m: float = 0.0              # of its middle from the shaft, along the tangent
+    chute_half_width_m: float = 0.0
+    chute_top_m: float = 0.0                 # height of the lid above the shaft axis
     warnings: list = field(default_factory=list)
+
+    def in_chute(self, pos):
+        """True where a particle centre lies in the feed chute (outside the cylinder)."""
+        pos = np.atleast_2d(pos)
+        if self.chute_mesh is None:
+            return np.zeros(len(pos), bool)
+        a = pos @ self.chute_axis
+        return (np.abs(pos @ self.chute_tangent - self.chute_offset_m) < self.chute_half_width_m) & (a > 0) & \
+            (a < self.chute_top_m) & (np.abs(pos[:, 1]) < self.half_width_m)
 
     @property
     def tip_radius_m(self):
@@ -421,9 +453,15 @@ class MillParts:
         """Add the walls to a Simulation; returns the rotor wall's name."""
         if self.chamber_mesh is None:
             sim.add_cylinder("chamber", (0.0, 0.0, 0.0), SHAFT_AXIS, self.chamber_radius_m,
-                             math.inf, inside=True, material=material)
+                             math.inf, inside=True, material=material,
+                             opening_direction=self.chute_axis,
+                             opening_width_m=2 * self.chute_half_width_m,
+                             opening_offset_m=self.chute_offset_m)
             sim.add_plane("end_wall_front", (0.0, -self.half_width_m, 0.0), (0, 1, 0), material)
             sim.add_plane("end_wall_back", (0.0, self.half_width_m, 0.0), (0, -1, 0), material)
+            sim.add_mesh("inlet_chute", self.chute_mesh, material)
+            sim.add_plane("inlet_lid", self.chute_top_m * self.chute_axis, -self.chute_axis,
+                          material)
         else:
             sim.add_mesh("chamber", self.chamber_mesh, material)
         if self.teeth_mesh is not None:
@@ -438,7 +476,8 @@ class MillParts:
         pos = np.atleast_2d(pos)
         if self.chamber_mesh is None:
             rho = np.hypot(pos[:, 0], pos[:, 2])
-            return (rho > self.chamber_radius_m) | (np.abs(pos[:, 1]) > self.half_width_m)
+            out = (rho > self.chamber_radius_m) | (np.abs(pos[:, 1]) > self.half_width_m)
+            return out & ~self.in_chute(pos)
         return ~winding_inside(self.chamber_mesh, pos)
 
     def inside_solids(self, pos, rotor_R=None, rotor_origin=None):
@@ -455,7 +494,7 @@ class MillParts:
         near = np.all((body > lo) & (body < hi), axis=1)
         if near.any():
             out[near] |= winding_inside(self.rotor_mesh, body[near])
-        for m in (self.teeth_mesh, self.screen_mesh):
+        for m in (self.teeth_mesh, self.screen_mesh, self.chute_mesh):
             if m is None:
                 continue
             lo, hi = m.bounds()
@@ -484,6 +523,8 @@ class MillParts:
             out["screen"] = self.screen_mesh
         if self.teeth_mesh is not None:
             out["toothed_ring"] = self.teeth_mesh
+        if self.chute_mesh is not None:
+            out["inlet_chute"] = self.chute_mesh
         return out
 
 
@@ -583,13 +624,36 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
     elif wall_min - rmax < 2 * r_el:
         notes.append(f"tip clearance {(wall_min - rmax) * 1e3:.2f} mm is a little below one "
                      f"element diameter ({2e3 * r_el:.2f} mm)")
-    # inlet: the entry point of a segment's centre
+    # inlet: the release point of a segment's centre, and the chute
+    chute = dict()
     if geom.inlet.center_m is not None:
         inlet = np.asarray(geom.inlet.center_m, float)
     else:
-        th = math.radians(geom.inlet.center_deg)
-        rc = R - 0.5 * SEGMENT_DIAMETER_M - 0.5 * r_el
-        inlet = np.array([rc * math.cos(th), 0.0, rc * math.sin(th)])
+        chute = _chute(geom, edge)
+        diag = math.hypot(SEGMENT_LENGTH_M, SEGMENT_DIAMETER_M)
+        if geom.inlet.width_m < diag:
+            warns.append(f"inlet.width_m = {geom.inlet.width_m * 1e3:.1f} mm is less than a "
+                         f"segment's diagonal ({diag * 1e3:.1f} mm): a segment the hammers tip "
+                         f"over can wedge across the feed chute and stop the feed")
+        x0 = chute["chute_offset_m"] - chute["chute_half_width_m"]
+        x1 = chute["chute_offset_m"] + chute["chute_half_width_m"]
+        if teeth is not None:
+            v = teeth.vertices
+            if np.any((v[:, 0] > x0) & (v[:, 0] < x1) & (v[:, 2] > 0)):
+                raise ParameterError(
+                    f"the toothed ring reaches into the inlet opening (x = {x0 * 1e3:.1f} to "
+                    f"{x1 * 1e3:.1f} mm at the top of the chamber): leave a wider gap in "
+                    f"toothed_ring.arcs_deg")
+        if screen is None:
+            th0, th1 = math.acos(x1 / R), math.acos(x0 / R)  # the opening's angles (top half)
+            s0 = math.radians(sc.center_deg) - math.radians(0.5 * sc.span_deg)
+            s1 = s0 + math.radians(sc.span_deg)
+            for k in (-1, 0, 1):  # the screen arc, turned by whole turns
+                if s0 + 2 * math.pi * k < th1 and s1 + 2 * math.pi * k > th0:
+                    raise ParameterError("the inlet opening overlaps the screen arc: move "
+                                         "inlet.offset_m or screen.center_deg")
+        inlet = np.array([chute["chute_offset_m"], 0.0,
+                          chute["chute_top_m"] - 0.5 * SEGMENT_DIAMETER_M - 1.0 * r_el])
     for w in warns:
         warnings.warn(w, RuntimeWarning, stacklevel=2)
     parts = MillParts(geometry=geom, chamber_radius_m=R, half_width_m=hw, chamber_mesh=chamber_mesh,
@@ -598,5 +662,32 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
                       screen_half_span_rad=math.radians(0.5 * sc.span_deg),
                       inlet_center_m=inlet, rotor_min_radius_m=rmin, rotor_max_radius_m=rmax,
                       teeth_min_radius_m=tmin, wall_min_radius_m=wall_min,
-                      teeth_inside_volume_m3=teeth_inside, warnings=warns + notes)
+                      teeth_inside_volume_m3=teeth_inside, warnings=warns + notes, **chute)
     return parts
+
+
+def _chute(geom: MillGeometry, edge):
+    """The vertical feed chute of the analytic chamber: its side plates (one closed mesh),
+    each from the chamber wall (its lower face follows the wall) up past the lid."""
+    R = geom.chamber_radius_m
+    i = geom.inlet
+    hw = 0.5 * geom.chamber.width_m
+    w2 = 0.5 * i.width_m
+    top = R + i.chute_height_m
+    out = 1e-3  # through the end planes, like the teeth
+    plates = []
+    for x_in, x_out in ((i.offset_m - w2, i.offset_m - w2 - i.chute_wall_m),
+                        (i.offset_m + w2, i.offset_m + w2 + i.chute_wall_m)):
+        lo, hi = min(x_in, x_out), max(x_in, x_out)
+        z_top = top + i.chute_wall_m
+        # a unit-height box whose heights are then mapped from the wall (z = 0) to the top
+        nz = max(1, int(math.ceil((z_top - math.sqrt(max(R ** 2 - lo ** 2, 0.0))) / edge)))
+        b = box_mesh((lo, -hw - out, 0.0), (hi, hw + out, 1.0), edge, "chute",
+                     divisions=(None, None, nz))
+        v = b.vertices.copy()
+        z_bot = np.sqrt(np.maximum(R ** 2 - v[:, 0] ** 2, 0.0))  # on the chamber wall
+        v[:, 2] = z_bot + v[:, 2] * (z_top - z_bot)
+        plates.append(TriMesh(v, b.faces, "chute"))
+    return dict(chute_mesh=_merge(plates, "inlet_chute"), chute_axis=np.array([0.0, 0.0, 1.0]),
+                chute_tangent=np.array([1.0, 0.0, 0.0]), chute_offset_m=float(i.offset_m),
+                chute_half_width_m=w2, chute_top_m=top)

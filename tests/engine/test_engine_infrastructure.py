@@ -295,3 +295,22 @@ def test_injected_non_finite_values_raise_without_corrupting_memory():
     after = state_of(sim)
     for k in before:
         assert np.array_equal(before[k], after[k], equal_nan=True), k
+
+
+def test_kernel_cache_is_keyed_by_the_sources_even_when_numba_is_imported_first(tmp_path):
+    """A script that imports numba before model must not get numba's default cache beside
+    the sources (keyed by the jitted function's file only: an edited inlined law would run
+    stale)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    ROOT = Path(__file__).resolve().parents[2]
+    code = ("import numba, model\n"
+            "from numba.core import config\n"
+            "print(config.CACHE_DIR)\n")
+    env = dict(os.environ, ASTRAMILL_NUMBA_CACHE_BASE=str(tmp_path))
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=str(ROOT), check=True).stdout.strip()
+    assert Path(out).parent == tmp_path and len(Path(out).name) == 12

@@ -26,6 +26,7 @@ from conftest import (R, ROOT_E, ROOT_NU, STEEL_E, STEEL_NU, Recorder, e_star, m
                       sphere_mass)
 from model.engine.simulation import Simulation
 from model.geometry import disk
+from model.validation import ParameterError
 
 G = 9.81
 OMEGA = 2 * math.pi
@@ -81,3 +82,31 @@ def test_sphere_is_carried_round_by_a_rotating_mesh_disk():
     # the wall is the only thing that turns the sphere: wall impulse = -sphere momentum
     assert np.allclose(sim.wall_impulse("turntable")[:2], -m * v[-1, :2], rtol=0.02,
                        atol=0.02 * m * np.linalg.norm(v[-1]))
+
+
+def test_cylinder_opening_lets_spheres_through_only_inside_the_window():
+    """A chamber cylinder with a window (where a feed chute joins it): a sphere fired
+    radially through the window passes, one fired at the wall beside it bounces."""
+    mt = make_materials()
+    R0, r = 0.08, 1e-3
+    sim = Simulation(mt)
+    pos = np.array([[0.0, 0.0, 0.075], [0.02, 0.0, 0.075 * 0.96], [0.0, 0.03, 0.075]])
+    v = 5.0
+    vel = v * pos / np.linalg.norm(pos, axis=1)[:, None]
+    vel[:, 1] = 0.0
+    vel[2] = [0.0, 0.0, v]  # in the window's x range but beyond its length along the axis
+    sim.add_particles(pos, r, "root", velocities=vel)
+    sim.add_cylinder("wall", (0, 0, 0), (0, 1, 0), R0, inside=True, material="steel",
+                     opening_direction=(0, 0, 1), opening_width_m=0.02, opening_length_m=0.04)
+    sim.set_time_step(None, impact_speed_m_s=2 * v)
+    sim.run(int(0.004 / sim.dt))
+    rho = np.hypot(sim.pos[:, 0], sim.pos[:, 2])
+    assert rho[0] > R0 + 5 * r and sim.vel[0, 2] > 0.99 * v  # through the window untouched
+    assert rho[1] < R0 and sim.vel[1] @ pos[1] < 0  # beside the window (|x| > 10 mm): bounced
+    assert rho[2] < R0 and sim.vel[2, 2] < 0  # beyond the window's half length (20 mm)
+    with pytest.raises(ParameterError, match="opening_width_m"):
+        sim.add_cylinder("w2", (0, 0, 0), (0, 1, 0), R0, opening_direction=(0, 0, 1),
+                         opening_width_m=0.2)
+    with pytest.raises(ParameterError, match="opening_direction"):
+        sim.add_cylinder("w3", (0, 0, 0), (0, 1, 0), R0, opening_direction=(0, 1, 0),
+                         opening_width_m=0.02)

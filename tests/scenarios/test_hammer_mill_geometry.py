@@ -31,7 +31,24 @@ def test_defaults_match_the_paper_and_documented_choices(parts):
     assert parts.teeth_min_radius_m == pytest.approx(79.5e-3, rel=1e-9)
     # 2840 r/min: 22.75 m/s at the tip, inside the study's 20-25 m/s
     assert 20.0 < g.tip_speed_m_s(2840) < 25.0
-    assert parts.inlet_center_m[2] > 0.07 and abs(parts.inlet_center_m[0]) < 1e-12
+    # the release point: at the top of the chute, beside the shaft on the down-running side
+    assert parts.inlet_center_m[2] > parts.chamber_radius_m + 7e-3
+    assert g.inlet.offset_m > 0 and parts.inlet_center_m[0] == pytest.approx(g.inlet.offset_m)
+    assert parts.in_chute(parts.inlet_center_m).all()
+    parts.chute_mesh.check(require_closed=True)  # closed and consistently oriented
+    assert parts.chute_mesh.volume() > 0
+
+
+def test_chute_opening_is_refused_where_teeth_or_the_screen_would_cover_it():
+    with pytest.raises(ParameterError, match="toothed ring reaches into the inlet"):
+        build_parts(load_mill_geometry(toothed_ring__arcs_deg=[[-30.0, 210.0]]), R_EL)
+    with pytest.raises(ParameterError, match="overlaps the screen"):
+        build_parts(load_mill_geometry(screen__center_deg=30.0, screen__span_deg=60.0,
+                                       toothed_ring__arcs_deg=[[90.0, 200.0]]), R_EL)
+    with pytest.raises(ParameterError, match="inlet.offset_m"):
+        load_mill_geometry(inlet__offset_m=0.07).check()
+    with pytest.warns(RuntimeWarning, match="wedge across the feed chute"):
+        build_parts(load_mill_geometry(inlet__width_m=0.03), R_EL)
 
 
 def test_meshes_are_closed_solids(parts):

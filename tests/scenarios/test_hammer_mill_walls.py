@@ -1,6 +1,6 @@
 """No element ever leaves the mill through a wall: single elements are fired at tip speed
-at every wall part (screen arc and inlet gap of the chamber wall, both end walls, the
-teeth of the ring, the hub) and the turning hammers strike elements at rest; after every
+at every wall part (screen arc of the chamber wall, the inlet opening, the feed chute's
+side walls, its lid and the opening's edges, both end walls, the teeth of the ring, the hub) and the turning hammers strike elements at rest; after every
 few steps no centre may be outside the chamber or inside a solid part."""
 import math
 import sys
@@ -49,7 +49,16 @@ def test_elements_fired_at_every_wall_part_stay_inside():
         shots.append((f"screen {deg}", _polar(0.077, deg, 0.01), v * _radial(deg)))
         shots.append((f"screen glancing {deg}", _polar(0.077, deg, -0.01),
                       v * (0.6 * _radial(deg) + 0.8 * _tangential(deg))))
-    shots.append(("inlet gap", _polar(0.077, 90.0), v * _radial(90.0)))
+    # up the feed chute into its lid, against its side walls and the opening's edges
+    xc = parts.chute_offset_m
+    up = np.array([0.0, 0.0, 1.0])
+    shots.append(("chute lid", np.array([xc, 0.0, 0.072]), v * up))
+    for sgn in (-1, 1):
+        shots.append((f"chute side {sgn}", np.array([xc, 0.01 * sgn, 0.072]),
+                      v * np.array([0.5 * sgn, 0.0, 0.866])))
+        x = xc + sgn * (parts.chute_half_width_m - 0.2 * R_EL)  # half the sphere beside it
+        shots.append((f"opening edge {sgn}", np.array([x, 0.0, math.sqrt(0.0795 ** 2 - x ** 2)]),
+                      v * up))
     for sgn in (-1, 1):
         shots.append((f"end wall {sgn}", np.array([0.055, sgn * (hw - 3e-3), -0.02]),
                       np.array([0.0, sgn * v, 0.0])))
@@ -83,6 +92,7 @@ def test_elements_fired_at_every_wall_part_stay_inside():
     v0 = sim.vel.copy()
     hit = np.zeros(len(names), bool)
     max_overlap = 0.0
+    reached_lid = np.zeros(len(names), bool)
     w = sim.wall(rotor).index
     n_rounds = int(math.ceil(0.4 * 2 * math.pi / omega / (200 * sim.dt)))  # 0.4 revolutions
     for _ in range(n_rounds):
@@ -91,10 +101,18 @@ def test_elements_fired_at_every_wall_part_stay_inside():
         inside = parts.inside_solids(sim.pos, sim.wall_R[w], sim.wall_origin[w])
         bad = np.flatnonzero(out | inside)
         assert bad.size == 0, f"elements through a wall: {[names[i] for i in bad]}"
+        # overlaps with the chamber wall (outside the opening) and with the chute's lid
         rho_c = np.hypot(sim.pos[:, 0], sim.pos[:, 2])
-        max_overlap = max(max_overlap, float(np.max(rho_c + R_EL - parts.chamber_radius_m)) / R_EL)
+        in_window = (np.abs(sim.pos[:, 0] - xc) < parts.chute_half_width_m) & (sim.pos[:, 2] > 0)
+        ov = np.where(in_window, 0.0, rho_c + R_EL - parts.chamber_radius_m)
+        ov = np.maximum(ov, sim.pos @ parts.chute_axis + R_EL - parts.chute_top_m)
+        max_overlap = max(max_overlap, float(np.max(ov)) / R_EL)
+        # in the chute and coming back down fast: only the lid can have turned it round
+        reached_lid |= (sim.pos @ parts.chute_axis > parts.chamber_radius_m) & \
+            (sim.vel @ parts.chute_axis < -0.2 * v)
         sp = np.linalg.norm(sim.vel - v0, axis=1)
         hit |= sp > 0.3 * v
     assert hit.all(), f"never hit anything: {[names[i] for i in np.flatnonzero(~hit)]}"
+    assert reached_lid[names.index("chute lid")], "the shot up the chute never reached its lid"
     # the deepest overlap with the chamber wall stays a fraction of the radius
     assert max_overlap < 0.6
