@@ -6,7 +6,9 @@
 Each sweep point is one batch run (``model.scenarios.hammer_mill.run_mill``) at a constant
 rotor speed, started at speed, with the same feed and seed; its outputs go to
 ``DIR/rpm_<speed>/``. The sweep writes ``DIR/sweep.csv`` (rpm, tip speed, final eta, mean
-shaft power and torque over the run, energy, specific energy, final intact-bond fraction)
+shaft power and torque over the run, energy, specific energy, final intact-bond fraction,
+segments fed and the time the last one was released: a segment waits at the top of the feed
+chute while material the hammers threw back occupies its place)
 and ``DIR/sweep.png``. ``plot_run(DIR)`` turns one run's ``mill_timeseries.csv`` into
 ``DIR/mill_timeseries.png`` (eta with the stages, power and torque, masses, bonds).
 
@@ -129,6 +131,8 @@ def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seed=0
                          mean_torque_Nm=power / (rpm * 2 * math.pi / 60) if rpm > 0 else math.nan,
                          energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
                          intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
+                         n_segments_fed=res.summary["n_segments_fed"],
+                         last_feed_s=max(res.summary["feed_times_s"], default=math.nan),
                          duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
                          wall_s=round(time.time() - t, 1)))
         print(json.dumps(rows[-1]), flush=True)

@@ -33,8 +33,8 @@ Parts (each replaceable by an STL file given in the same world frame, shaft on t
   teeth there). A segment is released at the top of the chute lying along the shaft and
   falls in; elements thrown back into the chute stay in the mill (they count as mass in the
   chamber) and fall again. The chute keeps the release place out of the debris' reach: a
-  segment waits only while its place at the top is occupied. With STL parts,
-  ``center_m`` gives the segment's release point (model the chute in the chamber STL).
+  segment waits only while its place at the top is occupied. ``center_m`` moves the
+  release point; an STL chamber needs it (and has no chute unless its STL models one).
 
 Meshes are built with triangles no longer than about ``mesh_edge_m`` so the engine's
 per-wall cell grid stays fine (a few triangles per cell).
@@ -89,7 +89,7 @@ class RingSpec:
     tooth_height_m: float = 0.003
     tooth_width_m: float = 0.004
     tooth_pitch_deg: float = 10.0
-    arcs_deg: list = field(default_factory=lambda: [[-30.0, 40.0], [90.0, 210.0]])
+    arcs_deg: list = field(default_factory=lambda: [[-30.0, 50.0], [90.0, 210.0]])
     stl: str | None = None
     stl_units: str = "mm"
 
@@ -105,9 +105,9 @@ class ScreenSpec:
 
 @dataclass
 class InletSpec:
-    offset_m: float = 0.035
+    offset_m: float = 0.025
     width_m: float = 0.044
-    chute_height_m: float = 0.04
+    chute_height_m: float = 0.03
     chute_wall_m: float = 0.003
     center_m: list | None = None
 
@@ -219,10 +219,12 @@ class MillGeometry:
                 raise ParameterError("an STL chamber needs an STL screen (screen.stl): the "
                                      "screen arc is defined on the analytic chamber wall")
             check_range("screen.span_deg", s.span_deg, 0.0, 360.0, lo_open=True, unit="deg")
-        if i.center_m is None:
-            if c.stl is not None or r.stl is not None:
-                raise ParameterError("with STL parts give the segment entry point inlet.center_m "
-                                     "(x, y, z in m)")
+        if i.center_m is None and c.stl is not None:
+            raise ParameterError("with an STL chamber give the segment release point "
+                                 "inlet.center_m (x, y, z in m)")
+        if i.center_m is not None and len(i.center_m) != 3:
+            raise ParameterError(f"inlet.center_m = {i.center_m!r} must be 3 numbers (m)")
+        if c.stl is None:
             check_range("inlet.width_m", i.width_m, SEGMENT_DIAMETER_M, c.inner_diameter_m,
                         unit="m")
             check_range("inlet.chute_height_m", i.chute_height_m, SEGMENT_DIAMETER_M, 1.0,
@@ -230,8 +232,6 @@ class MillGeometry:
             lim = self.chamber_radius_m - 0.5 * i.width_m
             check_range("inlet.offset_m", i.offset_m, -lim, lim, unit="m")
             check_range("inlet.chute_wall_m", i.chute_wall_m, 0.0, 0.05, lo_open=True, unit="m")
-        elif len(i.center_m) != 3:
-            raise ParameterError(f"inlet.center_m = {i.center_m!r} must be 3 numbers (m)")
         for sec in ("chamber", "rotor", "toothed_ring", "screen"):
             u = getattr(self, sec).stl_units
             if u not in ("m", "mm"):
@@ -626,9 +626,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
                      f"element diameter ({2e3 * r_el:.2f} mm)")
     # inlet: the release point of a segment's centre, and the chute
     chute = dict()
-    if geom.inlet.center_m is not None:
-        inlet = np.asarray(geom.inlet.center_m, float)
-    else:
+    if chamber_mesh is None:
         chute = _chute(geom, edge)
         diag = math.hypot(SEGMENT_LENGTH_M, SEGMENT_DIAMETER_M)
         if geom.inlet.width_m < diag:
@@ -652,6 +650,9 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
                 if s0 + 2 * math.pi * k < th1 and s1 + 2 * math.pi * k > th0:
                     raise ParameterError("the inlet opening overlaps the screen arc: move "
                                          "inlet.offset_m or screen.center_deg")
+    if geom.inlet.center_m is not None:
+        inlet = np.asarray(geom.inlet.center_m, float)
+    else:
         inlet = np.array([chute["chute_offset_m"], 0.0,
                           chute["chute_top_m"] - 0.5 * SEGMENT_DIAMETER_M - 1.0 * r_el])
     for w in warns:

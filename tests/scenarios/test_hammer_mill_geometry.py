@@ -129,9 +129,12 @@ def test_broken_open_or_too_big_stl_is_refused(tmp_path):
     p = write_stl(tmp_path / "big.stl", big)
     with pytest.raises(ParameterError, match="hammers intersect the chamber wall"):
         build_parts(load_mill_geometry(rotor__stl=str(p), rotor__stl_units="m", **inlet), R_EL)
-    # STL parts need an explicit entry point; an STL chamber needs an STL screen
+    # an STL chamber needs an explicit release point and an STL screen
     small = write_stl(tmp_path / "small.stl", box_mesh((-0.05, -0.02, -0.003), (0.05, 0.02, 0.003), 0.005))
     with pytest.raises(ParameterError, match="inlet.center_m"):
-        build_parts(load_mill_geometry(rotor__stl=str(small), rotor__stl_units="m"), R_EL)
+        build_parts(load_mill_geometry(chamber__stl=str(small), screen__stl=str(small)), R_EL)
+    # an STL rotor in the parametric chamber keeps the chute's release point
+    q = build_parts(load_mill_geometry(rotor__stl=str(small), rotor__stl_units="m"), R_EL)
+    assert q.in_chute(q.inlet_center_m).all()
     with pytest.raises(ParameterError, match="STL screen"):
         build_parts(load_mill_geometry(chamber__stl=str(small), **inlet), R_EL)

@@ -17,7 +17,7 @@ if str(ROOT) not in sys.path:
 from model.scenarios.hammer_mill import MillSettings, run_mill, SERIES_COLUMNS  # noqa: E402
 
 numba.set_num_threads(1)
-DURATION = 0.012
+DURATION = 0.02  # the first segment falls down the chute onto the hammers at ~0.011 s
 
 
 @pytest.fixture(scope="module")
@@ -164,13 +164,13 @@ def test_mill_from_stl_parts_runs_and_its_screen_passes_powder(tmp_path):
                        box_mesh((-0.04, -0.026, -0.083), (0.04, 0.026, -0.080), 0.005))
     changes = {"rotor.stl": str(rotor), "rotor.stl_units": "m", "toothed_ring.stl": str(ring),
                "toothed_ring.stl_units": "m", "screen.stl": str(screen), "screen.stl_units": "m",
-               "inlet.center_m": par.inlet_center_m.tolist()}
-    s = MillSettings(duration_s=0.003, n_segments=1, resolution_correction="none",
+               "inlet.center_m": [par.inlet_center_m[0], 0.0, 0.0747]}  # in the hammers' path
+    s = MillSettings(duration_s=0.005, n_segments=1, resolution_correction="none",
                      output_every_s=0.001, geometry_changes=changes)
     with pytest.warns(RuntimeWarning):
         mill = HammerMill(None, s)
     assert mill.parts.rotor_max_radius_m == pytest.approx(par.rotor_max_radius_m, rel=1e-6)
-    mill.advance(0.003)
+    mill.advance(0.005)  # a hammer reaches the segment after ~3.5 ms
     led = mill.ledger()
     assert led["n_escaped"] == 0 and led["n_fed"] == led["n_chamber"] + led["n_discharged"]
     assert mill.energy_J > 0  # the STL hammers struck the segment

@@ -42,15 +42,13 @@ def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
 
 @pytest.mark.slow
 def test_breakage_and_power_rise_with_rotor_speed(tmp_path):
-    """Three speeds, 0.05 s each (about a minute each).
+    """Three speeds over the sweep's range, 0.1 s each (about a minute each on one core).
 
-    The speeds stay at or below the study's 2840 r/min: above it the feed model starves (a
-    segment enters only where it overlaps no element, and at 3500 r/min debris sweeps the
-    inlet so often that by 0.05 s only 3 of the 5 segments are in, by 0.2 s the last one),
-    so the batch's eta and the mean power no longer compare like with like. A known
-    limitation of the feed, documented in the README, not of the breakage physics."""
+    The segments fall down the feed chute onto the hammers (the first at ~0.011 s) and are
+    released at its top out of the debris' reach, so the feed keeps up at 3500 r/min too
+    (the former entry point inside the chamber starved there)."""
     from cosim.studies.mill_sweep import sweep
-    rows = sweep([1500.0, 2200.0, 2840.0], 0.05, tmp_path, progress=False)
+    rows = sweep([1500.0, 2500.0, 3500.0], 0.1, tmp_path, progress=False)
     eta = [r["eta"] for r in rows]
     power = [r["mean_power_W"] for r in rows]
     assert eta[0] < eta[1] < eta[2]

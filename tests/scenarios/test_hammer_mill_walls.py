@@ -52,9 +52,10 @@ def test_elements_fired_at_every_wall_part_stay_inside():
     # up the feed chute into its lid, against its side walls and the opening's edges
     xc = parts.chute_offset_m
     up = np.array([0.0, 0.0, 1.0])
-    shots.append(("chute lid", np.array([xc, 0.0, 0.072]), v * up))
+    zc = math.sqrt(0.0795 ** 2 - xc ** 2)  # between the hammer tips and the wall
+    shots.append(("chute lid", np.array([xc, 0.0, zc]), v * up))
     for sgn in (-1, 1):
-        shots.append((f"chute side {sgn}", np.array([xc, 0.01 * sgn, 0.072]),
+        shots.append((f"chute side {sgn}", np.array([xc, 0.01 * sgn, zc]),
                       v * np.array([0.5 * sgn, 0.0, 0.866])))
         x = xc + sgn * (parts.chute_half_width_m - 0.2 * R_EL)  # half the sphere beside it
         shots.append((f"opening edge {sgn}", np.array([x, 0.0, math.sqrt(0.0795 ** 2 - x ** 2)]),
