@@ -1189,7 +1189,7 @@ def main(argv=None):
     ap.add_argument("--ring-stl", help="toothed ring STL (closed)")
     ap.add_argument("--screen-stl", help="screen STL (closed thin solid)")
     ap.add_argument("--stl-units", default="mm", choices=("m", "mm"))
-    ap.add_argument("--inlet", type=str, default=None, help="segment entry point x,y,z in m")
+    ap.add_argument("--inlet", type=str, default=None, help="segment release point x,y,z in m")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-plots", action="store_true")
