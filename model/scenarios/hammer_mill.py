@@ -13,10 +13,11 @@ Geometry: ``model.scenarios.mill_geometry`` (parametric parts or STL files).
 Feed. Bonded root segments (14 mm x 37.5 mm, the root model's packing and bonds) are
 released at the top of the feed chute (``model.scenarios.mill_geometry``), lying along the
 shaft, with a speed ``feed_speed_m_s`` down the chute (default 2 m/s: dropped from about
-0.2 m, a hopper above the chute), and fall through the inlet opening into the chamber. A segment is released only when it would overlap no element (and, for a
-release point within the hammers' reach, no hammer); it waits otherwise. The chute keeps
-the release place out of the debris' reach, so the feed does not starve at high rotor
-speed. Every segment a run may need is created at the start, inactive and parked far
+0.2 m, a hopper above the chute), and fall through the inlet opening into the chamber. A
+segment is released only when it would overlap no element (and, for a release point within
+the hammers' reach, no hammer); it waits otherwise. The chute keeps most debris away from
+the release place, but at high rotor speed the material thrown back into it still delays
+the feed (at 3500 r/min 3 of the 5 segments are in by 0.2 s). Every segment a run may need is created at the start, inactive and parked far
 outside the chamber; feeding one moves it to the release point and activates it (the
 engine has no "add particles mid-run"). Batch mode: ``n_segments``
 (default 5, the study's batch) one after the other, ``batch_interval_s`` apart, from

@@ -32,8 +32,8 @@ Parts (each replaceable by an STL file given in the same world frame, shaft on t
   close it along the shaft, and the chamber wall is open where the chute meets it (no
   teeth there). A segment is released at the top of the chute lying along the shaft and
   falls in; elements thrown back into the chute stay in the mill (they count as mass in the
-  chamber) and fall again. The chute keeps the release place out of the debris' reach: a
-  segment waits only while its place at the top is occupied. ``center_m`` moves the
+  chamber) and fall again. A segment waits while its place at the top is occupied (by
+  material thrown back: at high rotor speed this delays the feed). ``center_m`` moves the
   release point; an STL chamber needs it (and has no chute unless its STL models one).
 
 Meshes are built with triangles no longer than about ``mesh_edge_m`` so the engine's
