@@ -766,9 +766,7 @@ class HammerMill:
             raise ParameterError(f"the inlet release point {c.tolist()} m does not leave room "
                                  f"for a segment inside the mill")
         if p.chamber_mesh is None:
-            inside_chute = (np.abs(pos @ p.chute_tangent - p.chute_offset_m) + r < p.chute_half_width_m) & \
-                (pos @ p.chute_axis + r < p.chute_top_m) & (np.abs(pos[:, 1]) + r < p.half_width_m)
-            if not inside_chute.all():
+            if not p.in_chute(pos, r).all():
                 raise ParameterError("a segment at the inlet release point would overlap the "
                                      "feed chute's walls")
         for m in (p.teeth_mesh, p.screen_mesh):

@@ -421,14 +421,15 @@ class MillParts:
     chute_top_m: float = 0.0                 # height of the lid above the shaft axis
     warnings: list = field(default_factory=list)
 
-    def in_chute(self, pos):
-        """True where a particle centre lies in the feed chute (outside the cylinder)."""
+    def in_chute(self, pos, radius=0.0):
+        """True where a particle centre lies in the feed chute (outside the cylinder), at
+        least ``radius`` from its side walls, its lid and the end walls."""
         pos = np.atleast_2d(pos)
         if self.chute_mesh is None:
             return np.zeros(len(pos), bool)
         a = pos @ self.chute_axis
-        return (np.abs(pos @ self.chute_tangent - self.chute_offset_m) < self.chute_half_width_m) & (a > 0) & \
-            (a < self.chute_top_m) & (np.abs(pos[:, 1]) < self.half_width_m)
+        return (np.abs(pos @ self.chute_tangent - self.chute_offset_m) + radius < self.chute_half_width_m) & \
+            (a > 0) & (a + radius < self.chute_top_m) & (np.abs(pos[:, 1]) + radius < self.half_width_m)
 
     @property
     def tip_radius_m(self):
