@@ -630,6 +630,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                     continue
                 mw = wall_mat[w]
                 mi = mat[i]
+                one_way = wall_type[w] == 0 and wall_param[w, 3] > 0.5
                 ox, oy, oz = wall_origin[w, 0], wall_origin[w, 1], wall_origin[w, 2]
                 # end-of-step velocities for the energy ledger (see pair_forces)
                 hv = 0.5 * dt / mass[i]
@@ -651,6 +652,12 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                     vx = vel[i, 0] + a1 - uwx
                     vy = vel[i, 1] + a2 - uwy
                     vz = vel[i, 2] + a3 - uwz
+                    if one_way and vx * nx + vy * ny + vz * nz >= 0.0:
+                        # a one-way plane (a check valve) only stops what comes at it
+                        wall_hist[i, w, 0] = 0.0
+                        wall_hist[i, w, 1] = 0.0
+                        wall_hist[i, w, 2] = 0.0
+                        continue
                     e1, e2, e3 = _cross(wex, wey, wez, cix, ciy, ciz)
                     ex = vel[i, 0] + hv * force[i, 0] + e1 - uwx
                     ey = vel[i, 1] + hv * force[i, 1] + e2 - uwy

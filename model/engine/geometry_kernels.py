@@ -71,10 +71,13 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
     t = wall_type[w]
     R = wall_R[w]
     o = wall_origin[w]
-    if t == 0:  # plane through the origin with body normal param[0:3]
+    if t == 0:  # plane through the origin with body normal param[0:3]; param[3] > 0.5:
+        #          one way (contacts only on its normal side, and only while the sphere
+        #          approaches: the gather loop drops separating ones)
         nx, ny, nz = to_world_vec(R, wall_param[w, 0], wall_param[w, 1], wall_param[w, 2])
         dist = (px - o[0]) * nx + (py - o[1]) * ny + (pz - o[2]) * nz
-        if dist < r and dist > -r:
+        lo = 0.0 if wall_param[w, 3] > 0.5 else -r
+        if dist < r and dist > lo:
             buf[0, 0] = r - dist
             buf[0, 1] = nx
             buf[0, 2] = ny

@@ -292,12 +292,18 @@ class Simulation:
         self._stable = None
         return self.walls[-1]
 
-    def add_plane(self, name, point, normal, material):
-        """Infinite plane through ``point``; particles live on the side ``normal`` points to."""
+    def add_plane(self, name, point, normal, material, one_way=False):
+        """Infinite plane through ``point``; particles live on the side ``normal`` points to.
+
+        ``one_way``: a check valve (a feed flap): it stops a sphere coming at it from the
+        normal side and lets everything else through (no contact from the other side, none
+        while a sphere moves away from it). Energy stored in a contact when it ends this way
+        is dissipated, never returned: it can only take energy out."""
         n = np.asarray(normal, float)
         if np.linalg.norm(n) == 0:
             raise ParameterError(f"wall {name!r}: normal must be non-zero")
-        return self._add_wall(name, "plane", 0, material, point, np.eye(3), n / np.linalg.norm(n))
+        return self._add_wall(name, "plane", 0, material, point, np.eye(3),
+                              (*(n / np.linalg.norm(n)), 1.0 if one_way else 0.0))
 
     def add_cylinder(self, name, center, axis, radius_m, length_m=math.inf, inside=True,
                      material="steel", opening_direction=None, opening_width_m=0.0,
@@ -650,6 +656,9 @@ class Simulation:
                 n = self.wall_R[w.index] @ self.wall_param[w.index, :3]
                 dist = (self.pos - self.wall_origin[w.index]) @ n
                 delta = self.radius - dist
+                # as the contact kernel: no contact from behind (one way: none behind it)
+                lo = 0.0 if self.wall_param[w.index, 3] > 0.5 else -1.0
+                delta[dist <= lo * self.radius] = 0.0
             elif w.kind == "cylinder":
                 b = (self.pos - self.wall_origin[w.index]) @ self.wall_R[w.index]
                 rho = np.hypot(b[:, 0], b[:, 1])

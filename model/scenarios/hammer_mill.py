@@ -14,10 +14,14 @@ Feed. Bonded root segments (14 mm x 37.5 mm, the root model's packing and bonds)
 released at the top of the feed chute (``model.scenarios.mill_geometry``), lying along the
 shaft, with a speed ``feed_speed_m_s`` down the chute (default 2 m/s: dropped from about
 0.2 m, a hopper above the chute), and fall through the inlet opening into the chamber. A
-segment is released only when it would overlap no element (and, for a release point within
-the hammers' reach, no hammer); it waits otherwise. The chute keeps most debris away from
-the release place, but at high rotor speed the material thrown back into it still delays
-the feed (at 3500 r/min 3 of the 5 segments are in by 0.2 s). Every segment a run may need is created at the start, inactive and parked far
+segment is released only when it would overlap no element and, for a release point within
+the hammers' reach, when no hammer is in the way; it waits otherwise. A flap across the
+chute (``inlet.flap``, default on, a one-way wall) lets the segments fall through and stops
+what the hammers throw back up. The next segment is released only when the inlet (the
+chute and the opening, outside the hammers' tip circle) holds no large piece (fewer bonded
+elements than ``ENTRY_CLEAR_FRACTION`` = 1/4 of a segment): the last one has been drawn
+into the chamber, so two segments never meet in the chute (side by side they arch across
+it and stop the feed: measured). Every segment a run may need is created at the start, inactive and parked far
 outside the chamber; feeding one moves it to the release point and activates it (the
 engine has no "add particles mid-run"). Batch mode: ``n_segments``
 (default 5, the study's batch) one after the other, ``batch_interval_s`` apart, from
@@ -112,6 +116,10 @@ COMPRESSION_TOLERANCE = 0.05
 PACKING_SEEDS = (0, 1, 2, 3)
 REFERENCE_SEEDS = (0,)
 CHAMBER_FILL_LIMIT = 0.3  # holdup: at most this share of the free chamber volume, bulk density
+# the next segment is released only when the inlet (the chute prism between the hammers' tip
+# circle and the lid) holds fewer bonded elements than this share of a segment: the last one
+# has been drawn into the chamber (two side by side in the chute arch across it)
+ENTRY_CLEAR_FRACTION = 0.25
 J_PER_KG_PER_KWH_PER_T = 3600.0
 
 
@@ -856,15 +864,33 @@ class HammerMill:
             if bar is not None:
                 bar.update(k * self.dt)
 
+    def _entry_clear(self):
+        """Does the inlet (chute and opening, outside the hammers' tip circle) hold no large
+        piece (``ENTRY_CLEAR_FRACTION``)?"""
+        sim, p = self.sim, self.parts
+        act = np.flatnonzero(sim.active)
+        q = sim.pos[act]
+        inlet = act[p.in_chute(q) & (np.hypot(q[:, 0], q[:, 2]) > p.rotor_max_radius_m)]
+        if inlet.size == 0:
+            return True
+        ok = sim.bond_intact > 0
+        bonded = np.zeros(sim.n_particles, bool)
+        bonded[sim.bond_i[ok]] = True
+        bonded[sim.bond_j[ok]] = True
+        return np.count_nonzero(bonded[inlet]) < ENTRY_CLEAR_FRACTION * self.seg_elements.min()
+
     def _feed(self, k):
         """Feed the segments that are due, if the inlet is clear (else they wait)."""
         sim = self.sim
+        ready = self._entry_clear() if self.parts.chute_mesh is not None else True
         while self.next_seg < len(self.due) and sim.time_s >= self.due[self.next_seg] - 1e-12:
-            if not self._segment_clear(self.next_seg):
+            if not ready or not self._segment_clear(self.next_seg):
                 self.wait_steps += k
                 break
             self._spawn(self.next_seg)
             self.next_seg += 1
+            if self.parts.chute_mesh is not None:  # one at a time, see _entry_clear
+                break
 
     # .................................................................. observables
     def fragments(self):

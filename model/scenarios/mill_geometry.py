@@ -30,7 +30,10 @@ Parts (each replaceable by an STL file given in the same world frame, shaft on t
   along the shaft; its two side walls (thin plates, one static mesh) rise from the chamber
   wall to a lid (a plane) ``chute_height_m`` above the top of the chamber, the end walls
   close it along the shaft, and the chamber wall is open where the chute meets it (no
-  teeth there). A segment is released at the top of the chute lying along the shaft and
+  teeth there). ``flap`` (default on): a check valve across the chute, a segment diameter
+  + 3 mm above the hammers' tip circle (a segment is through it before it is struck): a
+  one-way plane (``Simulation.add_plane(..., one_way=True)``) that lets the feed fall
+  through and stops what the hammers throw back up (inelastically, like a rubber flap). A segment is released at the top of the chute lying along the shaft and
   falls in; elements thrown back into the chute stay in the mill (they count as mass in the
   chamber) and fall again. A segment waits while its place at the top is occupied (by
   material thrown back: at high rotor speed this delays the feed). ``center_m`` moves the
@@ -109,6 +112,7 @@ class InletSpec:
     width_m: float = 0.044
     chute_height_m: float = 0.03
     chute_wall_m: float = 0.003
+    flap: bool = True
     center_m: list | None = None
 
 
@@ -419,6 +423,8 @@ class MillParts:
     chute_offset_m: float = 0.0              # of its middle from the shaft, along the tangent
     chute_half_width_m: float = 0.0
     chute_top_m: float = 0.0                 # height of the lid above the shaft axis
+    flap_mesh: TriMesh | None = None         # the flap across the chute (for pictures)
+    flap_z_m: float = 0.0                    # its height: a one-way plane there
     warnings: list = field(default_factory=list)
 
     def in_chute(self, pos, radius=0.0):
@@ -461,6 +467,9 @@ class MillParts:
             sim.add_plane("end_wall_front", (0.0, -self.half_width_m, 0.0), (0, 1, 0), material)
             sim.add_plane("end_wall_back", (0.0, self.half_width_m, 0.0), (0, -1, 0), material)
             sim.add_mesh("inlet_chute", self.chute_mesh, material)
+            if self.flap_mesh is not None:  # a check valve: lets the feed down, stops blowback
+                sim.add_plane("inlet_flap", (0.0, 0.0, self.flap_z_m), (0.0, 0.0, -1.0), material,
+                              one_way=True)
             sim.add_plane("inlet_lid", self.chute_top_m * self.chute_axis, -self.chute_axis,
                           material)
         else:
@@ -526,6 +535,8 @@ class MillParts:
             out["toothed_ring"] = self.teeth_mesh
         if self.chute_mesh is not None:
             out["inlet_chute"] = self.chute_mesh
+        if self.flap_mesh is not None:
+            out["inlet_flap"] = self.flap_mesh
         return out
 
 
@@ -628,7 +639,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
     # inlet: the release point of a segment's centre, and the chute
     chute = dict()
     if chamber_mesh is None:
-        chute = _chute(geom, edge)
+        chute = _chute(geom, edge, rmax)
         diag = math.hypot(SEGMENT_LENGTH_M, SEGMENT_DIAMETER_M)
         if geom.inlet.width_m < diag:
             warns.append(f"inlet.width_m = {geom.inlet.width_m * 1e3:.1f} mm is less than a "
@@ -668,7 +679,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
     return parts
 
 
-def _chute(geom: MillGeometry, edge):
+def _chute(geom: MillGeometry, edge, tip_radius_m):
     """The vertical feed chute of the analytic chamber: its side plates (one closed mesh),
     each from the chamber wall (its lower face follows the wall) up past the lid."""
     R = geom.chamber_radius_m
@@ -690,6 +701,17 @@ def _chute(geom: MillGeometry, edge):
         z_bot = np.sqrt(np.maximum(R ** 2 - v[:, 0] ** 2, 0.0))  # on the chamber wall
         v[:, 2] = z_bot + v[:, 2] * (z_top - z_bot)
         plates.append(TriMesh(v, b.faces, "chute"))
-    return dict(chute_mesh=_merge(plates, "inlet_chute"), chute_axis=np.array([0.0, 0.0, 1.0]),
-                chute_tangent=np.array([1.0, 0.0, 0.0]), chute_offset_m=float(i.offset_m),
-                chute_half_width_m=w2, chute_top_m=top)
+    out_d = dict(chute_mesh=_merge(plates, "inlet_chute"), chute_axis=np.array([0.0, 0.0, 1.0]),
+                 chute_tangent=np.array([1.0, 0.0, 0.0]), chute_offset_m=float(i.offset_m),
+                 chute_half_width_m=w2, chute_top_m=top)
+    if i.flap:
+        # across the chute above the chamber wall under it, and a segment diameter (+3 mm)
+        # above the hammers' tip circle at the chute's middle: a segment is through the
+        # flap (and the flap closed behind it) before the hammers strike it
+        x0, x1 = i.offset_m - w2, i.offset_m + w2
+        xmin = 0.0 if x0 < 0.0 < x1 else min(abs(x0), abs(x1))
+        z_tip = math.sqrt(max(tip_radius_m ** 2 - i.offset_m ** 2, 0.0))
+        zf = max(math.sqrt(R ** 2 - xmin ** 2) + 0.5e-3, z_tip + SEGMENT_DIAMETER_M + 3e-3)
+        out_d.update(flap_mesh=box_mesh((x0, -hw, zf), (x1, hw, zf + 1e-3), edge, "inlet_flap"),
+                     flap_z_m=zf)
+    return out_d

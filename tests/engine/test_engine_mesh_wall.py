@@ -110,3 +110,19 @@ def test_cylinder_opening_lets_spheres_through_only_inside_the_window():
     with pytest.raises(ParameterError, match="opening_direction"):
         sim.add_cylinder("w3", (0, 0, 0), (0, 1, 0), R0, opening_direction=(0, 1, 0),
                          opening_width_m=0.02)
+
+
+def test_one_way_plane_stops_what_comes_from_its_side_and_passes_the_rest():
+    """A check valve: a sphere rising at it from below bounces down; one falling through
+    it from above passes untouched."""
+    mt = make_materials()
+    sim = Simulation(mt)
+    sim.add_particles(np.array([[0.0, 0.0, -0.01], [0.05, 0.0, 0.01]]), 1e-3, "root",
+                      velocities=np.array([[0.0, 0.0, 2.0], [0.0, 0.0, -2.0]]))
+    sim.add_plane("flap", (0, 0, 0), (0, 0, -1), "steel", one_way=True)
+    sim.set_time_step(None, impact_speed_m_s=4.0)
+    e0 = sim.kinetic_energy()
+    sim.run(int(0.008 / sim.dt))
+    assert sim.pos[0, 2] < -1e-3 and -2.0 < sim.vel[0, 2] < -0.1  # stopped, sent back down
+    assert sim.pos[1, 2] < -0.005 and sim.vel[1, 2] == pytest.approx(-2.0)  # passed
+    assert sim.kinetic_energy() <= e0

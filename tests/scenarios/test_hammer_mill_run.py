@@ -17,7 +17,8 @@ if str(ROOT) not in sys.path:
 from model.scenarios.hammer_mill import MillSettings, run_mill, SERIES_COLUMNS  # noqa: E402
 
 numba.set_num_threads(1)
-DURATION = 0.02  # the first segment falls down the chute onto the hammers at ~0.011 s
+DURATION = 0.06  # the first segment reaches the hammers at ~0.011 s, the second is released
+# when the first has been drawn into the chamber (0.050 s with these settings)
 
 
 @pytest.fixture(scope="module")

@@ -38,8 +38,11 @@ def _tangential(deg):  # direction of the hammers' motion at angle deg (rotation
     return np.array([math.sin(t), 0.0, -math.cos(t)])
 
 
-def test_elements_fired_at_every_wall_part_stay_inside():
-    parts = build_parts(load_mill_geometry(), R_EL)
+@pytest.mark.parametrize("flap", [True, False])
+def test_elements_fired_at_every_wall_part_stay_inside(flap):
+    """With the feed chute's flap (a one-way wall) the shots up the chute stop under it;
+    without it they reach the lid."""
+    parts = build_parts(load_mill_geometry(inlet__flap=flap), R_EL)
     g = parts.geometry
     omega = RPM * 2 * math.pi / 60
     v = g.tip_speed_m_s(RPM)  # 22.75 m/s
@@ -94,6 +97,7 @@ def test_elements_fired_at_every_wall_part_stay_inside():
     hit = np.zeros(len(names), bool)
     max_overlap = 0.0
     reached_lid = np.zeros(len(names), bool)
+    highest = np.full(len(names), -np.inf)
     w = sim.wall(rotor).index
     n_rounds = int(math.ceil(0.4 * 2 * math.pi / omega / (200 * sim.dt)))  # 0.4 revolutions
     for _ in range(n_rounds):
@@ -111,9 +115,14 @@ def test_elements_fired_at_every_wall_part_stay_inside():
         # in the chute and coming back down fast: only the lid can have turned it round
         reached_lid |= (sim.pos @ parts.chute_axis > parts.chamber_radius_m) & \
             (sim.vel @ parts.chute_axis < -0.2 * v)
+        highest = np.maximum(highest, sim.pos[:, 2])
         sp = np.linalg.norm(sim.vel - v0, axis=1)
         hit |= sp > 0.3 * v
     assert hit.all(), f"never hit anything: {[names[i] for i in np.flatnonzero(~hit)]}"
-    assert reached_lid[names.index("chute lid")], "the shot up the chute never reached its lid"
+    up_chute = [names.index(n) for n in ("chute lid", "chute side -1", "chute side 1")]
+    if flap:  # stopped by the flap (sampled every 200 steps: within 2 radii above it)
+        assert np.all(highest[up_chute] < parts.flap_z_m + 2 * R_EL), highest[up_chute]
+    else:
+        assert reached_lid[names.index("chute lid")], "the shot up the chute never reached its lid"
     # the deepest overlap with the chamber wall stays a fraction of the radius
     assert max_overlap < 0.6
