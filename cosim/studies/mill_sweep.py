@@ -1,15 +1,18 @@
 """Hammer mill: plots of one run, and a rotor-speed sweep.
 
     python -m cosim.studies.mill_sweep --out runs/mill_sweep [--rpms 1500,2000,2500,2840,3500]
-                                       [--duration 0.06] [--element-radius 0.0015]
+                                       [--duration 0.2] [--seeds 0,1] [--element-radius 0.0015]
 
-Each sweep point is one batch run (``model.scenarios.hammer_mill.run_mill``) at a constant
-rotor speed, started at speed, with the same feed and seed; its outputs go to
-``DIR/rpm_<speed>/``. The sweep writes ``DIR/sweep.csv`` (rpm, tip speed, final eta, mean
-shaft power and torque over the run, energy, specific energy, final intact-bond fraction,
-segments fed and the time the last one was released: a segment waits at the top of the feed
-chute while material the hammers threw back occupies its place)
-and ``DIR/sweep.png``. ``plot_run(DIR)`` turns one run's ``mill_timeseries.csv`` into
+Each run is one batch (``model.scenarios.hammer_mill.run_mill``) at a constant rotor speed,
+started at speed; the seed picks the segments' packings and orientations, and the feed's
+timing (a segment is released when the last has been drawn in) follows from the breakage,
+so single runs scatter: give several seeds and each speed's row is their mean. Outputs:
+``DIR/rpm_<speed>_seed_<seed>/`` per run, ``DIR/runs.csv`` (one row per run: rpm, seed, tip
+speed, final eta, mean shaft power and torque over the run, energy, specific energy, final
+intact-bond fraction, segments fed and the time the last one was released),
+``DIR/sweep.csv`` (per speed: the means, the standard deviations of eta and power, the
+number of seeds) and ``DIR/sweep.png``. A sweep run again into the same folder reuses the
+runs it finished. ``plot_run(DIR)`` turns one run's ``mill_timeseries.csv`` into
 ``DIR/mill_timeseries.png`` (eta with the stages, power and torque, masses, bonds).
 
 ``run(root, out_dir)`` is the short batch run of ``make run`` (cosim.studies.main_job).
@@ -108,42 +111,83 @@ def mean_power_W(res):
     return f["energy_J"] / span if span > 0 else math.nan
 
 
-def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seed=0, root=None,
+def _run_row(res, rpm, seed, duration_s, wall_s):
+    f = res.summary["final"]
+    power = mean_power_W(res)
+    return dict(rotor_speed_rpm=float(rpm), seed=int(seed),
+                tip_speed_m_s=res.summary["tip_speed_m_s"],
+                eta=f["eta"], eta_discharged=f["eta_discharged"], mean_power_W=power,
+                mean_torque_Nm=power / (rpm * 2 * math.pi / 60) if rpm > 0 else math.nan,
+                energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
+                intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
+                n_segments_fed=res.summary["n_segments_fed"],
+                last_feed_s=max(res.summary["feed_times_s"], default=math.nan),
+                duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
+                wall_s=round(wall_s, 1))
+
+
+def _read_rows(path):
+    if not Path(path).exists():
+        return []
+    with open(path) as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def mean_rows(runs):
+    """One row per rotor speed: the means over its seeds, with the standard deviations of
+    eta and power (0 for a single seed) and the number of seeds."""
+    out = []
+    for rpm in sorted({r["rotor_speed_rpm"] for r in runs}):
+        rs = [r for r in runs if r["rotor_speed_rpm"] == rpm]
+        row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0] if k != "seed"}
+        for k in ("eta", "mean_power_W"):
+            row[f"{k}_sd"] = float(np.std([r[k] for r in rs], ddof=1)) if len(rs) > 1 else 0.0
+        row["n_seeds"] = len(rs)
+        out.append(row)
+    return out
+
+
+def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seeds=(0,), root=None,
           progress=True, **settings):
-    """One batch run per rotor speed; returns the rows of sweep.csv."""
+    """Batch runs at each rotor speed and seed (the seed picks the segments' packings and
+    orientations); returns the rows of sweep.csv (means over the seeds). Every run's row is
+    in runs.csv; a sweep run again into the same folder reuses the finished runs (same speed,
+    seed, duration, element size and batch)."""
     from model.parameters import load_root_model
     from model.scenarios.hammer_mill import MillSettings, run_mill, DEFAULT_ELEMENT_RADIUS_M
     root = root or load_root_model()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    r_el = element_radius_m or DEFAULT_ELEMENT_RADIUS_M
+    done = [r for r in _read_rows(out / "runs.csv")
+            if r["duration_s"] == duration_s and r.get("element_radius_m") == r_el
+            and r.get("n_segments") == n_segments]
+    runs = []
     for rpm in rpms:
-        s = MillSettings(rotor_speed_rpm=float(rpm), duration_s=duration_s, n_segments=n_segments,
-                         element_radius_m=element_radius_m or DEFAULT_ELEMENT_RADIUS_M, seed=seed,
-                         progress=progress, snapshot_times_s=[], **settings)
-        t = time.time()
-        res = run_mill(root, s, out / f"rpm_{rpm:g}")
-        f = res.summary["final"]
-        power = mean_power_W(res)
-        rows.append(dict(rotor_speed_rpm=float(rpm), tip_speed_m_s=res.summary["tip_speed_m_s"],
-                         eta=f["eta"], eta_discharged=f["eta_discharged"],
-                         mean_power_W=power,
-                         mean_torque_Nm=power / (rpm * 2 * math.pi / 60) if rpm > 0 else math.nan,
-                         energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
-                         intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
-                         n_segments_fed=res.summary["n_segments_fed"],
-                         last_feed_s=max(res.summary["feed_times_s"], default=math.nan),
-                         duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
-                         wall_s=round(time.time() - t, 1)))
-        print(json.dumps(rows[-1]), flush=True)
-        write_sweep(rows, out)
+        for seed in seeds:
+            old = [r for r in done if r["rotor_speed_rpm"] == float(rpm) and r["seed"] == seed]
+            if old:
+                runs.append(old[0])
+                continue
+            s = MillSettings(rotor_speed_rpm=float(rpm), duration_s=duration_s,
+                             n_segments=n_segments, element_radius_m=r_el, seed=int(seed),
+                             progress=progress, snapshot_times_s=[], **settings)
+            t = time.time()
+            res = run_mill(root, s, out / f"rpm_{rpm:g}_seed_{int(seed)}")
+            row = _run_row(res, rpm, seed, duration_s, time.time() - t)
+            row.update(element_radius_m=r_el, n_segments=n_segments)
+            runs.append(row)
+            print(json.dumps(row), flush=True)
+            write_sweep(runs + [r for r in done if r not in runs], out, "runs.csv")
+    rows = mean_rows(runs)
+    write_sweep(rows, out)
     plot_sweep(rows, out / "sweep.png")
     return rows
 
 
-def write_sweep(rows, out):
+def write_sweep(rows, out, name="sweep.csv"):
     keys = list(rows[0].keys())
-    with open(Path(out) / "sweep.csv", "w") as f:
+    with open(Path(out) / name, "w") as f:
         f.write(",".join(keys) + "\n")
         for r in rows:
             f.write(",".join(f"{r[k]:.6g}" for k in keys) + "\n")
@@ -154,18 +198,25 @@ def plot_sweep(rows, path):
     rpm = np.array([r["rotor_speed_rpm"] for r in rows])
     eta = np.array([r["eta"] for r in rows])
     p = np.array([r["mean_power_W"] for r in rows])
+    eta_sd = np.array([r.get("eta_sd", 0.0) for r in rows])
+    p_sd = np.array([r.get("mean_power_W_sd", 0.0) for r in rows])
+    n = int(min(r.get("n_seeds", 1) for r in rows))
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    ax.plot(rpm, 100 * eta, "o-", label="breakage rate eta (left)")
+    ax.errorbar(rpm, 100 * eta, yerr=100 * eta_sd, fmt="o-", capsize=3,
+                label="breakage rate eta (left)")
     ax.set_xlabel("rotor speed (r/min)")
     ax.set_ylabel("breakage rate at the end of the run (%)")
     ax2 = ax.twinx()
-    ax2.plot(rpm, p, "s--", color="tab:red", label="mean shaft power (right)")
+    ax2.errorbar(rpm, p, yerr=p_sd, fmt="s--", color="tab:red", capsize=3,
+                 label="mean shaft power (right)")
     ax2.set_ylabel("mean shaft power (W)", color="tab:red")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
     ax.grid(alpha=0.3)
-    ax.set_title(f"hammer mill speed sweep ({rows[0]['duration_s']:g} s simulated per point)")
+    seeds = f", mean and sd of {n} seeds" if n > 1 else ""
+    ax.set_title(f"hammer mill speed sweep ({rows[0]['duration_s']:g} s per run{seeds})",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -189,7 +240,7 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=0.06)
     ap.add_argument("--element-radius", type=float, default=None)
     ap.add_argument("--segments", type=int, default=5)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", default="0", help="comma list: runs per speed, averaged")
     ap.add_argument("--plot-only", action="store_true", help="re-plot DIR/sweep.csv")
     a = ap.parse_args(argv)
     if a.plot_only:
@@ -198,7 +249,8 @@ def main(argv=None):
         plot_sweep(rows, Path(a.out) / "sweep.png")
         return 0
     rpms = [float(x) for x in a.rpms.split(",")]
-    sweep(rpms, a.duration, a.out, a.element_radius, a.segments, a.seed)
+    sweep(rpms, a.duration, a.out, a.element_radius, a.segments,
+          [int(x) for x in a.seeds.split(",")])
     print(f"sweep in {a.out}/sweep.csv, plot {a.out}/sweep.png")
     return 0
 

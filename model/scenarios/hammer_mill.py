@@ -18,8 +18,8 @@ segment is released only when it would overlap no element and, for a release poi
 the hammers' reach, when no hammer is in the way; it waits otherwise. A flap across the
 chute (``inlet.flap``, default on, a one-way wall) lets the segments fall through and stops
 what the hammers throw back up. The next segment is released only when the inlet (the
-chute and the opening, outside the hammers' tip circle) holds no large piece (fewer bonded
-elements than ``ENTRY_CLEAR_FRACTION`` = 1/4 of a segment): the last one has been drawn
+chute and the opening, outside the hammers' tip circle) holds no large piece (a fragment of
+``ENTRY_CLEAR_FRACTION`` = 1/4 of a segment or more): the last one has been drawn
 into the chamber, so two segments never meet in the chute (side by side they arch across
 it and stop the feed: measured). Every segment a run may need is created at the start, inactive and parked far
 outside the chamber; feeding one moves it to the release point and activates it (the
@@ -117,8 +117,8 @@ PACKING_SEEDS = (0, 1, 2, 3)
 REFERENCE_SEEDS = (0,)
 CHAMBER_FILL_LIMIT = 0.3  # holdup: at most this share of the free chamber volume, bulk density
 # the next segment is released only when the inlet (the chute prism between the hammers' tip
-# circle and the lid) holds fewer bonded elements than this share of a segment: the last one
-# has been drawn into the chamber (two side by side in the chute arch across it)
+# circle and the lid) holds no fragment of this share of a segment or more: the last one has
+# been drawn into the chamber (two side by side in the chute arch across it)
 ENTRY_CLEAR_FRACTION = 0.25
 J_PER_KG_PER_KWH_PER_T = 3600.0
 
@@ -866,18 +866,18 @@ class HammerMill:
 
     def _entry_clear(self):
         """Does the inlet (chute and opening, outside the hammers' tip circle) hold no large
-        piece (``ENTRY_CLEAR_FRACTION``)?"""
+        piece, i.e. no element of a fragment of ``ENTRY_CLEAR_FRACTION`` of a segment or
+        more?"""
         sim, p = self.sim, self.parts
         act = np.flatnonzero(sim.active)
         q = sim.pos[act]
         inlet = act[p.in_chute(q) & (np.hypot(q[:, 0], q[:, 2]) > p.rotor_max_radius_m)]
-        if inlet.size == 0:
+        big = ENTRY_CLEAR_FRACTION * self.seg_elements.min()
+        if inlet.size < big:  # too few elements for a large piece
             return True
-        ok = sim.bond_intact > 0
-        bonded = np.zeros(sim.n_particles, bool)
-        bonded[sim.bond_i[ok]] = True
-        bonded[sim.bond_j[ok]] = True
-        return np.count_nonzero(bonded[inlet]) < ENTRY_CLEAR_FRACTION * self.seg_elements.min()
+        lab = sim.fragments()
+        sizes = np.bincount(lab[lab >= 0])
+        return not np.any(sizes[lab[inlet]] >= big)
 
     def _feed(self, k):
         """Feed the segments that are due, if the inlet is clear (else they wait)."""

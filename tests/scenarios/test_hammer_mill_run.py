@@ -46,6 +46,10 @@ def test_mass_conservation_at_every_output_time(run):
     assert res.summary["segment_mass_kg"] == pytest.approx(912 * math.pi * 7e-3 ** 2 * 37.5e-3,
                                                            rel=0.03)
     assert res.summary["n_segments_fed"] == 2
+    # one at a time: the second (due 1 ms after the first) waits until the first is drawn
+    # into the chamber (it reaches the hammers only ~11 ms after its release)
+    t0, t1 = res.summary["feed_times_s"]
+    assert t1 - t0 > 0.011
 
 
 def test_eta_never_decreases_and_bonds_only_break(run):

@@ -18,11 +18,6 @@ STAGE_RUN_S = 0.7  # stage III from 0.54 s in the reference run (r' = 1.5 mm)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "open item of the mill model (issue #6): with the feed chute an intact segment stays in "
-    "the chute (largest fragment 4.9 of 5.3 g from 0.07 s to 0.7 s, 4 of 5 segments in, 40 % "
-    "of the bonds intact at 0.7 s), so stage III is not reached; it was with the former entry "
-    "point inside the chamber"))
 def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
     """About 6 min at the default resolution on one core."""
     res = run_mill(None, MillSettings(duration_s=STAGE_RUN_S, output_every_s=0.005,

@@ -30,3 +30,27 @@ def test_sweep_table_and_plot(tmp_path):
     assert math.isclose(s["mean_power_W"][1], 900.0)
     plot_sweep(rows, tmp_path / "sweep.png")
     assert (tmp_path / "sweep.png").stat().st_size > 1000
+
+
+def test_sweep_averages_seeds_and_reuses_finished_runs(tmp_path):
+    """Runs already in runs.csv (same speed, seed, duration, element size, batch) are not
+    run again; each speed's row is the mean over its seeds, with the spread."""
+    from cosim.studies.mill_sweep import sweep
+    from model.scenarios.hammer_mill import DEFAULT_ELEMENT_RADIUS_M
+    keys = ("eta", "eta_discharged", "mean_power_W", "energy_J")
+    runs = []
+    for rpm, seed, eta, p in ((1500, 0, 0.1, 300.0), (1500, 1, 0.2, 500.0),
+                              (2840, 0, 0.5, 800.0), (2840, 1, 0.7, 1000.0)):
+        runs.append(dict(rotor_speed_rpm=rpm, seed=seed, eta=eta, eta_discharged=eta / 2,
+                         mean_power_W=p, energy_J=p * 0.2, duration_s=0.2,
+                         element_radius_m=DEFAULT_ELEMENT_RADIUS_M, n_segments=5))
+    write_sweep(runs, tmp_path, "runs.csv")
+    rows = sweep([1500, 2840], 0.2, tmp_path, seeds=(0, 1), progress=False)  # runs nothing
+    assert [r["rotor_speed_rpm"] for r in rows] == [1500, 2840]
+    assert rows[0]["eta"] == pytest.approx(0.15) and rows[1]["mean_power_W"] == pytest.approx(900.0)
+    assert rows[1]["mean_power_W_sd"] == pytest.approx(math.sqrt(2) * 100.0)
+    assert all(r["n_seeds"] == 2 for r in rows) and "seed" not in rows[0]
+    s = read_series(tmp_path / "sweep.csv")
+    assert list(s["eta"]) == pytest.approx([0.15, 0.6])
+    assert not any(p.name.startswith("rpm_") for p in tmp_path.iterdir())
+    assert set(keys) <= set(rows[0])
