@@ -30,9 +30,8 @@ Parts (each replaceable by an STL file given in the same world frame, shaft on t
   along the shaft; its two side walls (thin plates, one static mesh) rise from the chamber
   wall to a lid (a plane) ``chute_height_m`` above the top of the chamber, the end walls
   close it along the shaft, and the chamber wall is open where the chute meets it (no
-  teeth there). ``flap`` (default on): a check valve across the chute, a segment diameter
-  + 3 mm above the hammers' tip circle (a segment is through it before it is struck): a
-  one-way plane (``Simulation.add_plane(..., one_way=True)``) that lets the feed fall
+  teeth there). ``flap`` (default on): a check valve across the chute just above the
+  chamber wall: a one-way plane (``Simulation.add_plane(..., one_way=True)``) that lets the feed fall
   through and stops what the hammers throw back up (inelastically, like a rubber flap). A segment is released at the top of the chute lying along the shaft and
   falls in; elements thrown back into the chute stay in the mill (they count as mass in the
   chamber) and fall again. A segment waits while its place at the top is occupied (by
@@ -639,7 +638,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
     # inlet: the release point of a segment's centre, and the chute
     chute = dict()
     if chamber_mesh is None:
-        chute = _chute(geom, edge, rmax)
+        chute = _chute(geom, edge)
         diag = math.hypot(SEGMENT_LENGTH_M, SEGMENT_DIAMETER_M)
         if geom.inlet.width_m < diag:
             warns.append(f"inlet.width_m = {geom.inlet.width_m * 1e3:.1f} mm is less than a "
@@ -679,7 +678,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
     return parts
 
 
-def _chute(geom: MillGeometry, edge, tip_radius_m):
+def _chute(geom: MillGeometry, edge):
     """The vertical feed chute of the analytic chamber: its side plates (one closed mesh),
     each from the chamber wall (its lower face follows the wall) up past the lid."""
     R = geom.chamber_radius_m
@@ -705,13 +704,10 @@ def _chute(geom: MillGeometry, edge, tip_radius_m):
                  chute_tangent=np.array([1.0, 0.0, 0.0]), chute_offset_m=float(i.offset_m),
                  chute_half_width_m=w2, chute_top_m=top)
     if i.flap:
-        # across the chute above the chamber wall under it, and a segment diameter (+3 mm)
-        # above the hammers' tip circle at the chute's middle: a segment is through the
-        # flap (and the flap closed behind it) before the hammers strike it
+        # across the chute, just above the highest point of the chamber wall under it
         x0, x1 = i.offset_m - w2, i.offset_m + w2
         xmin = 0.0 if x0 < 0.0 < x1 else min(abs(x0), abs(x1))
-        z_tip = math.sqrt(max(tip_radius_m ** 2 - i.offset_m ** 2, 0.0))
-        zf = max(math.sqrt(R ** 2 - xmin ** 2) + 0.5e-3, z_tip + SEGMENT_DIAMETER_M + 3e-3)
+        zf = math.sqrt(R ** 2 - xmin ** 2) + 0.5e-3
         out_d.update(flap_mesh=box_mesh((x0, -hw, zf), (x1, hw, zf + 1e-3), edge, "inlet_flap"),
                      flap_z_m=zf)
     return out_d

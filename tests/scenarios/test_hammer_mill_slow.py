@@ -14,12 +14,12 @@ if str(ROOT) not in sys.path:
 from model.scenarios.hammer_mill import MillSettings, run_mill  # noqa: E402
 
 numba.set_num_threads(1)
-STAGE_RUN_S = 0.7  # stage III from 0.54 s in the reference run (r' = 1.5 mm)
+STAGE_RUN_S = 0.7  # stage III from 0.165 s (feed chute with the flap, r' = 1.5 mm, seed 0)
 
 
 @pytest.mark.slow
 def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
-    """About 6 min at the default resolution on one core."""
+    """About 4 min at the default resolution on one core."""
     res = run_mill(None, MillSettings(duration_s=STAGE_RUN_S, output_every_s=0.005,
                                       snapshot_times_s=[], fragment_times_s=[STAGE_RUN_S]),
                    tmp_path)
@@ -42,19 +42,14 @@ def test_batch_at_2840_rpm_shows_the_three_stages(tmp_path):
 
 @pytest.mark.slow
 def test_breakage_and_power_rise_with_rotor_speed(tmp_path):
-    """Three speeds up to the study's 2840 r/min, 0.2 s each (about two minutes each on one
-    core); the README's sweep measured 0.086 / 0.267 / 0.298 and 186 / 395 / 419 W.
-
-    Not above it: the segments fall down the feed chute onto the hammers and are released
-    only when their place at the top of the chute is free; at 3500 r/min the hammers throw
-    so much back into the chute that only 3 of the 5 segments are in by 0.2 s, and eta and
-    power at 0.1 s come out below 2500 r/min's (0.221 vs 0.233, 449 vs 601 W), while at 0.2 s
-    eta is higher (0.396) and the power level (413 W). The feed, not the breakage, limits the
-    top speed: an open item of the mill model (README)."""
+    """1500, 2500 and 3500 r/min, 0.2 s each, the mean of two seeds (six runs, about
+    12 min on one core). Single runs scatter: the feed releases a segment when the last has
+    been drawn into the chamber, so its timing follows the breakage (README: the sweep)."""
     from cosim.studies.mill_sweep import sweep
-    rows = sweep([1500.0, 2500.0, 2840.0], 0.2, tmp_path, progress=False)
+    rows = sweep([1500.0, 2500.0, 3500.0], 0.2, tmp_path, seeds=(0, 1), progress=False)
     eta = [r["eta"] for r in rows]
     power = [r["mean_power_W"] for r in rows]
     assert eta[0] < eta[1] < eta[2]
     assert power[0] < power[1] < power[2]
+    assert all(r["n_segments_fed"] == 5 for r in rows)  # the feed keeps up at every speed
     assert (tmp_path / "sweep.png").exists()
