@@ -47,10 +47,10 @@ def _bonded_cylinder(bonded=True):
     return sim
 
 
-def _mill_case(threads, warmup_s=0.02, window_s=0.003):
+def _mill_case(threads, warmup_s=0.1, window_s=0.003):
     """Hammer mill at the default resolution (model.scenarios.hammer_mill): the study's batch
-    of 5 segments at 2840 r/min, fed from t = 0. Warm-up (one thread) until t = warmup_s,
-    when every segment is in and being milled, then ``window_s`` of simulated time timed
+    of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
+    (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
     with ``threads`` threads. real_time_factor = wall seconds per simulated second."""
     import warnings
     from model.scenarios.hammer_mill import HammerMill, MillSettings
