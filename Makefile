@@ -23,6 +23,11 @@ test-slow: $(VENV_OK)
 
 bench: $(VENV_OK)
 	$(PY) -m model.bench
+	$(PY) -m fmu.bench --out build/bench
+
+# the hammer mill as an FMI 2.0 co-simulation FMU: build/AstragalusHammerMill.fmu, validated
+fmu: $(VENV_OK)
+	$(PY) -m fmu.build --out build
 
 # the same bonded_cylinder case in LAMMPS (bond bpm/rotational + pair granular), side by
 # side: its own venv (.venv-peers, the PyPI lammps wheel + mpich), MPI ranks as "threads"

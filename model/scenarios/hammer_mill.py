@@ -121,17 +121,20 @@ CHAMBER_FILL_LIMIT = 0.3  # holdup: at most this share of the free chamber volum
 # been drawn into the chamber (two side by side in the chute arch across it)
 ENTRY_CLEAR_FRACTION = 0.25
 J_PER_KG_PER_KWH_PER_T = 3600.0
+MAX_FEED_RATE_KG_S = 1.0  # controlled feed: far above what the inlet passes (segments wait)
 
 
 # ---------------------------------------------------------------------- settings
 @dataclass
 class MillSettings:
     rotor_speed_rpm: float = DEFAULT_RPM
+    max_rotor_speed_rpm: float = None    # time step and limits sized for this speed (None:
+                                         # the schedule's top speed); set_inputs may go up to it
     speed_schedule: list = None          # [[t_s, rpm], ...] piecewise linear (overrides the above)
     ramp_s: float = 0.0                  # > 0: linear ramp from rest to rotor_speed_rpm
     duration_s: float = 0.2
-    feed_mode: str = "batch"             # batch | rate
-    n_segments: int = 5
+    feed_mode: str = "batch"             # batch | rate | controlled (see set_inputs)
+    n_segments: int = 5                  # batch: the batch; controlled: the segment pool
     feed_rate_kg_s: float = None
     feed_start_s: float = None           # None: when the rotor reaches speed
     batch_interval_s: float = 0.004
@@ -191,6 +194,14 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     """Input checks that need no particles (rotor speed, feed, times)."""
     knots = speed_schedule(s)
     rpm = knots[1]
+    if s.max_rotor_speed_rpm is not None:
+        check_range("max_rotor_speed_rpm", s.max_rotor_speed_rpm, 0.0, math.inf, lo_open=True,
+                    unit="r/min")
+        if rpm.max() > s.max_rotor_speed_rpm:
+            raise ParameterError(
+                f"rotor speed = {rpm.max():g} r/min is above max_rotor_speed_rpm = "
+                f"{s.max_rotor_speed_rpm:g} r/min; allowed [0, {s.max_rotor_speed_rpm:g}] r/min")
+        rpm = np.r_[rpm, s.max_rotor_speed_rpm]
     if not np.all(np.isfinite(rpm)):
         raise ParameterError("rotor speed is not a finite number")
     if rpm.min() < 0:
@@ -210,13 +221,15 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     if s.output_every_s > s.duration_s:
         raise ParameterError(f"output_every_s = {s.output_every_s} s is longer than the run "
                              f"({s.duration_s} s)")
-    if s.feed_mode not in ("batch", "rate"):
-        raise ParameterError(f"feed_mode = {s.feed_mode!r}; allowed: 'batch', 'rate'")
-    if s.feed_mode == "batch":
+    if s.feed_mode not in ("batch", "rate", "controlled"):
+        raise ParameterError(f"feed_mode = {s.feed_mode!r}; allowed: 'batch', 'rate', 'controlled'")
+    if s.feed_mode in ("batch", "controlled"):
         n = s.n_segments
         if int(n) != n or not 1 <= n <= 200:
             raise ParameterError(f"n_segments = {n!r} must be an integer in [1, 200]")
         check_range("batch_interval_s", s.batch_interval_s, 0.0, 60.0, unit="s")
+    if s.feed_mode == "controlled":
+        check_range("feed_rate_kg_s", s.feed_rate_kg_s or 0.0, 0.0, MAX_FEED_RATE_KG_S, unit="kg/s")
     else:
         if s.feed_rate_kg_s is None:
             raise ParameterError("feed_mode = 'rate' needs feed_rate_kg_s")
@@ -253,6 +266,15 @@ def feed_plan(s: MillSettings, root: RootModel, parts: MillParts, knots):
                 f"longer duration_s")
     free = parts.free_volume_m3()
     cap_kg = CHAMBER_FILL_LIMIT * free * float(root.specimen["bulk_density_kg_m3"])
+    if s.feed_mode == "controlled":
+        # a pool of segments released by the feed rate set at run time (set_inputs)
+        if m_seg * s.n_segments > cap_kg:
+            raise ParameterError(
+                f"n_segments = {s.n_segments} (the segment pool, {m_seg * s.n_segments * 1e3:.1f} g) "
+                f"is more than the chamber can hold: allowed [1, {int(cap_kg // m_seg)}] "
+                f"({CHAMBER_FILL_LIMIT:.0%} of the free chamber volume {free * 1e6:.0f} cm^3 at "
+                f"the bulk density)")
+        return np.full(int(s.n_segments), np.inf), m_seg
     if s.feed_mode == "batch":
         due = start + s.batch_interval_s * np.arange(int(s.n_segments))
         fed = m_seg * s.n_segments
@@ -612,6 +634,12 @@ class HammerMill:
         self.geometry = geom
         geom.check()
         self.knots = check_settings(s, geom)
+        # the time step, the energy limit and the screen's chunking are sized for this speed
+        self.rpm_max = float(max(self.knots[1].max(), s.max_rotor_speed_rpm or 0.0))
+        self._rpm_input = None     # set_inputs: overrides the schedule from the next advance
+        self.feed_rate_kg_s = float(s.feed_rate_kg_s or 0.0) if s.feed_mode == "controlled" else None
+        self.feed_credit_kg = 0.0  # controlled feed: mass owed by the feed rate, not yet released
+        self.pool_exhausted_s = None
         r_el = element_radius(root, s)
         self.parts = build_parts(geom, r_el)
         self.due, self.m_segment_nominal = feed_plan(s, root, self.parts, self.knots)
@@ -644,7 +672,7 @@ class HammerMill:
         mt = root.material_table()
         rng = np.random.default_rng(s.seed)
         n_seg = len(self.due)
-        v_tip_max = self.parts.rotor_max_radius_m * self.knots[1].max() * 2 * math.pi / 60
+        v_tip_max = self.parts.rotor_max_radius_m * self.rpm_max * 2 * math.pi / 60
         m_all = n_seg * rho_p * max(np.sum(4 / 3 * np.pi * pk.radii_m ** 3) for pk in self.packings)
         ke_limit = 50.0 * 0.5 * m_all * max(2 * v_tip_max, 5.0) ** 2
         sim = Simulation(mt, gravity=(0.0, 0.0, -9.81), ke_limit_J=ke_limit, check_every=100,
@@ -808,6 +836,8 @@ class HammerMill:
 
     # .................................................................. stepping
     def rpm(self, t):
+        if self._rpm_input is not None:
+            return self._rpm_input
         return rpm_at(self.knots, t)
 
     def _discharge(self):
@@ -846,7 +876,7 @@ class HammerMill:
         """Run to ``until_s`` (s), handling the rotor speed, the screen and the feed."""
         sim = self.sim
         s = self.settings
-        v_tip = max(self.parts.rotor_max_radius_m * self.knots[1].max() * 2 * math.pi / 60, 1.0)
+        v_tip = max(self.parts.rotor_max_radius_m * self.rpm_max * 2 * math.pi / 60, 1.0)
         chunk = max(1, int(s.screen_capture_ratio * self.r_el / (1.5 * v_tip * self.dt)))
         chunk = min(chunk, 1000)
         while sim.time_s < until_s - 0.5 * self.dt:
@@ -882,6 +912,8 @@ class HammerMill:
     def _feed(self, k):
         """Feed the segments that are due, if the inlet is clear (else they wait)."""
         sim = self.sim
+        if self.settings.feed_mode == "controlled":
+            return self._feed_controlled(k)
         ready = self._entry_clear() if self.parts.chute_mesh is not None else True
         while self.next_seg < len(self.due) and sim.time_s >= self.due[self.next_seg] - 1e-12:
             if not ready or not self._segment_clear(self.next_seg):
@@ -891,6 +923,94 @@ class HammerMill:
             self.next_seg += 1
             if self.parts.chute_mesh is not None:  # one at a time, see _entry_clear
                 break
+
+    def _feed_controlled(self, k):
+        """Controlled feed: the feed rate adds to a mass credit over each chunk of k steps; a
+        segment is released at the start of a chunk once the credit is at least half its
+        mass (the fed mass follows the integral of the feed rate to within half a segment),
+        if the inlet is clear (else the credit waits, as material in a hopper would). When
+        the pool is used up the feed stops (``pool_exhausted_s``)."""
+        self.feed_credit_kg += self.feed_rate_kg_s * k * self.dt
+        if self.next_seg >= len(self.due):
+            if self.feed_credit_kg > 0 and self.pool_exhausted_s is None and self.feed_rate_kg_s > 0:
+                self.pool_exhausted_s = self.sim.time_s
+                self.log(f"t = {self.sim.time_s:.4f} s: all {len(self.due)} segments of the pool "
+                         f"(n_segments) are fed; the feed stops")
+            return
+        m_next = float(self.seg_mass[self.next_seg])
+        if self.feed_credit_kg < 0.5 * m_next:
+            return
+        ready = self._entry_clear() if self.parts.chute_mesh is not None else True
+        if not ready or not self._segment_clear(self.next_seg):
+            self.wait_steps += k
+            return
+        self._spawn(self.next_seg)
+        self.due[self.next_seg] = self.sim.time_s
+        self.next_seg += 1
+        self.feed_credit_kg -= m_next
+
+    # .................................................................. run-time control
+    def set_inputs(self, rotor_speed_rpm=None, feed_rate_kg_s=None):
+        """Set the rotor speed (r/min, any feed mode: it replaces the speed schedule) and the
+        feed rate (kg/s, ``feed_mode="controlled"``; 0: no new material). Both hold from the
+        next ``advance`` on, constant over it. Refused (ParameterError, the state unchanged)
+        outside [0, max_rotor_speed_rpm] and [0, MAX_FEED_RATE_KG_S]."""
+        if rotor_speed_rpm is not None:
+            v = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.rpm_max, unit="r/min")
+        if feed_rate_kg_s is not None:
+            if self.settings.feed_mode != "controlled":
+                raise ParameterError(f"feed_rate_kg_s can be set at run time only with "
+                                     f"feed_mode='controlled' (this mill: {self.settings.feed_mode!r})")
+            f = check_range("feed_rate_kg_s", feed_rate_kg_s, 0.0, MAX_FEED_RATE_KG_S, unit="kg/s")
+        if rotor_speed_rpm is not None:
+            self._rpm_input = v
+        if feed_rate_kg_s is not None:
+            self.feed_rate_kg_s = f
+
+    def observe(self):
+        """The outputs now, as a ``record`` row (appended to ``rows``), with means over the
+        interval since the previous ``observe`` (or the start): ``power_W``, ``torque_Nm`` and
+        ``powder_flow_kg_s`` (powder discharged through the screen per second)."""
+        t0, e0, d0 = getattr(self, "_obs_prev", (0.0, 0.0, 0.0))
+        row, _ = self.record(t0, e0)
+        dtau = row["time_s"] - t0
+        row["powder_flow_kg_s"] = (row["discharged_mass_kg"] - d0) / dtau if dtau > 0 else 0.0
+        row["feed_rate_kg_s"] = self.feed_rate_kg_s if self.feed_rate_kg_s is not None else math.nan
+        self._obs_prev = (row["time_s"], self.energy_J, row["discharged_mass_kg"])
+        return row
+
+    def step_to(self, t_s):
+        """Advance to ``t_s`` (s) and return ``observe()``. The DEM runs whole time steps:
+        it stops at the step nearest to ``t_s`` (at most dt/2 off, never accumulating, since
+        the target is absolute); the row's ``time_s`` is the DEM's time and the means are over
+        the interval actually run."""
+        self.advance(t_s)
+        return self.observe()
+
+    def get_state(self) -> bytes:
+        """The whole run's state as bytes (particles, bonds with their history, contact
+        history, walls, feed queue and credit, ledgers, recorded rows): ``from_state`` gives a
+        mill that continues bit for bit."""
+        import pickle
+        return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def from_state(data: bytes, log=None) -> "HammerMill":
+        import pickle
+        m = pickle.loads(data)
+        if not isinstance(m, HammerMill):
+            raise ValueError("not a hammer-mill state")
+        m.log = log or (lambda *a: None)
+        return m
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d.pop("log", None)  # a callable of the caller's (may not pickle)
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self.log = lambda *a: None
 
     # .................................................................. observables
     def fragments(self):
@@ -1107,7 +1227,7 @@ def run_mill(root: RootModel = None, settings: MillSettings = None, out_dir=None
         stable_time_step=mill.stable, governing_time_step=min(
             (v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
         tip_radius_m=mill.parts.rotor_max_radius_m,
-        tip_speed_m_s=mill.parts.rotor_max_radius_m * mill.knots[1].max() * 2 * math.pi / 60,
+        tip_speed_m_s=mill.parts.rotor_max_radius_m * mill.rpm_max * 2 * math.pi / 60,
         n_segments_fed=int(mill.fed.sum()), n_segments_planned=len(mill.due),
         feed_times_s=[float(x) for x in mill.fed_time[mill.fed]],
         final=mill.rows[-1] if mill.rows else {},
