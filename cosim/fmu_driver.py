@@ -100,7 +100,7 @@ class FmpyInstance:
             setter = dict(Real=self.fmu.setReal, Integer=self.fmu.setInteger,
                           Boolean=self.fmu.setBoolean, String=self.fmu.setString)[v.type]
             val = _typed(v, value)
-            setter(vr, [val.encode() if v.type == "String" else val])
+            setter(vr, [val])
 
     def get(self, names=None):
         out = {}

@@ -199,6 +199,7 @@ class AstragalusHammerMill(Fmi2Slave):
         self.t_start = 0.0
         self.t_fmu = 0.0   # FMU time since start reached by the last doStep
         self._warned_pool = False
+        self.timing = dict(do_steps=0, do_step_s=0.0, mill_s=0.0)  # logged at terminate
         geometry = {}
         try:  # defaults of the design parameters: the bundled geometry file (plain JSON)
             p = Path(self.resources or ".") / "model" / "parameters" / "hammer_mill_geometry.json"
@@ -355,6 +356,7 @@ class AstragalusHammerMill(Fmi2Slave):
         return HammerMill(root, s, log=lambda msg: self.log(str(msg), Fmi2Status.ok))
 
     def do_step(self, current_time, step_size):
+        self._t_call = time.perf_counter()
         if self.problems:
             self.log(f"doStep at t = {current_time:g} s refused: " + "; ".join(self.problems),
                      Fmi2Status.discard)
@@ -379,6 +381,7 @@ class AstragalusHammerMill(Fmi2Slave):
                      Fmi2Status.discard)
             return False
         target = t0 + step_size
+        w0 = time.perf_counter()
         try:
             row = mill.step_to(target)
         except SimulationUnstable as e:
@@ -388,14 +391,23 @@ class AstragalusHammerMill(Fmi2Slave):
         except Exception as e:
             self.log(self._describe(e, f"doStep at t = {current_time:g} s"), Fmi2Status.discard)
             return False
+        w1 = time.perf_counter()
         self._read(row)
         self.t_fmu = target
+        self.timing["do_steps"] += 1
+        self.timing["mill_s"] += w1 - w0
+        self.timing["do_step_s"] += time.perf_counter() - self._t_call
         if mill.pool_exhausted_s is not None and not self._warned_pool:
             self._warned_pool = True
             self.log(f"all {int(self.segment_pool)} segments of the pool (parameter segment_pool) "
                      f"were fed by t = {mill.pool_exhausted_s:.4f} s: no more feed",
                      Fmi2Status.warning)
         return True
+
+    def terminate(self):
+        t = self.timing
+        self.log(f"timing: {t['do_steps']} doSteps, {t['do_step_s']:.6f} s in do_step, "
+                 f"{t['mill_s']:.6f} s of it in the mill's step_to", Fmi2Status.ok)
 
     def _read(self, row):
         def fin(x, default=0.0):

@@ -1,0 +1,49 @@
+"""FMU tests: the FMU is built once per session in a subprocess (``python -m fmu.build``) and
+every run happens in a fresh Python process, as an importer would load it (building and
+loading in one process would run the source tree, not the FMU).
+
+The FMU's per-user cache (bundled model package, numba kernels, packings) is pointed at
+``<repo>/.cache/fmu`` so that test sessions on one machine pay numba's compile cost once."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+FMU_CACHE = REPO / ".cache" / "fmu"
+
+
+def fmu_env(**extra):
+    env = dict(os.environ)
+    env["ASTRAMILL_FMU_CACHE"] = str(FMU_CACHE)
+    env.pop("PYTHONPATH", None)
+    env.update(extra)
+    return env
+
+
+@pytest.fixture(scope="session")
+def fmu_path(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmu_build")
+    r = subprocess.run([sys.executable, "-m", "fmu.build", "--out", str(out)], cwd=REPO,
+                       env=fmu_env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    p = out / "AstragalusHammerMill.fmu"
+    assert p.exists()
+    return p
+
+
+def run_script(code, tmp_path, timeout=900, check=True, **env):
+    """Run ``code`` in a fresh interpreter (cwd: tmp_path, the repository only at the end of
+    sys.path for cosim.fmu_driver); the last stdout line is JSON. Returns (dict, completed)."""
+    script = tmp_path / f"script_{abs(hash(code)) % 10 ** 8}.py"
+    script.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=fmu_env(**env),
+                       capture_output=True, text=True, timeout=timeout)
+    if check:
+        assert r.returncode == 0, f"rc {r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    return (json.loads(lines[-1]) if lines else None), r

@@ -1,0 +1,112 @@
+"""The FMU in fmpy, each run in a fresh process: simulate_fmu with an input table, the
+outputs' physical direction, and two instances in one process."""
+import json
+
+import numpy as np
+import pytest
+
+from tests.fmu.conftest import FMU_CACHE, run_script
+
+pytestmark = pytest.mark.integration
+SMALL = {"segment_pool": 2}
+FEED_PULSE = [(0.0, {"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}),
+              (0.003, {"feed_rate_kg_s": 0.0})]
+
+
+def test_simulate_fmu_with_an_input_table(fmu_path, tmp_path):
+    """fmpy.simulate_fmu: a feed that starts and stops, a rotor-speed step during the run."""
+    code = f"""
+    import json, numpy as np
+    from fmpy import simulate_fmu
+    # steps as repeated times: feed 1 kg/s over [0, 3 ms), rotor 2840 -> 3500 r/min at 12 ms
+    rows = [(0.0, 2840.0, 1.0), (0.003, 2840.0, 1.0), (0.003, 2840.0, 0.0),
+            (0.012, 2840.0, 0.0), (0.012, 3500.0, 0.0), (0.03, 3500.0, 0.0)]
+    inp = np.array(rows, dtype=[("time", float), ("rotor_speed_rpm", float), ("feed_rate_kg_s", float)])
+    log = []
+    r = simulate_fmu({str(fmu_path)!r}, stop_time=0.03, output_interval=1e-3, input=inp,
+                     start_values={SMALL!r}, debug_logging=True,
+                     logger=lambda *a: log.append(a[-1].decode() if isinstance(a[-1], bytes) else str(a[-1])))
+    print(json.dumps(dict({{k: r[k].tolist() for k in r.dtype.names}}, log=log)))
+    """
+    out, _ = run_script(code, tmp_path)
+    t = np.array(out["time"])
+    assert abs(t[-1] - 0.03) < 1e-9 and len(t) == 31
+    for k, v in out.items():
+        if k not in ("log", "time"):
+            assert np.all(np.isfinite(v)), k
+    fed = np.array(out["fed_mass_kg"])
+    assert fed[0] == 0.0 and fed[-1] > 0
+    assert np.all(fed[t >= 0.004] == fed[-1])  # the feed stopped at 3 ms: no more mass
+    assert out["fed_segments"][-1] == 1
+    dem = np.array(out["dem_time_s"])
+    assert np.all(np.abs(dem - t) < 5e-7)  # the DEM's clock: within half a step, no drift
+    assert np.all(np.diff(out["energy_J"]) >= -1e-9)
+    assert out["breakage_rate"][-1] > 0 and out["intact_bond_fraction"][-1] < 1
+    assert out["stage"][-1] >= 2
+    assert any("model package" in m and str(FMU_CACHE) in m for m in out["log"]), out["log"][:5]
+
+
+def test_outputs_respond_in_the_physical_direction(fmu_path, tmp_path):
+    """Same feed pulse at 1500 and 3500 r/min, and a run with no feed: more speed gives more
+    shaft energy and faster breakage; no feed gives no fed mass, no power, no breakage."""
+    code = f"""
+    import json
+    from cosim.fmu_driver import run_fmpy
+    out = {{}}
+    for rpm in (0, 1500.0, 3500.0):
+        feed = 0.0 if rpm == 0 else 1.0
+        inp = [(0.0, {{"rotor_speed_rpm": rpm or 2840.0, "feed_rate_kg_s": feed}}),
+               (0.003, {{"feed_rate_kg_s": 0.0}})]
+        r = run_fmpy({str(fmu_path)!r}, {SMALL!r}, inp, stop_time_s=0.03, step_s=1e-3)
+        out[str(rpm)] = {{k: r[k][-1].item() for k in ("breakage_rate", "energy_J", "fed_mass_kg",
+                         "shaft_power_W", "intact_bond_fraction", "chamber_mass_kg")}}
+        out[str(rpm)]["status"] = r["status"]
+    print(json.dumps(out))
+    """
+    out, _ = run_script(code, tmp_path)
+    none, slow, fast = out["0"], out["1500.0"], out["3500.0"]
+    assert none["status"] == slow["status"] == fast["status"] == "ok"
+    assert none["fed_mass_kg"] == 0 and none["energy_J"] == 0 and none["breakage_rate"] == 0
+    assert none["chamber_mass_kg"] == 0
+    assert slow["fed_mass_kg"] == fast["fed_mass_kg"] > 0
+    assert fast["energy_J"] > 2 * slow["energy_J"] > 0
+    assert fast["breakage_rate"] > slow["breakage_rate"] + 0.1
+    assert fast["intact_bond_fraction"] < slow["intact_bond_fraction"]
+
+
+def test_two_instances_stepped_alternately_match_separate_runs(fmu_path, tmp_path):
+    code = """
+    import json, sys
+    from cosim.fmu_driver import FmpyInstance
+    fmu, mode = sys.argv[1], sys.argv[2]
+    cfg = {"a": ({"segment_pool": 2, "packing_seed": 0}, 2840.0),
+           "b": ({"segment_pool": 2, "packing_seed": 1, "hammer_count": 6}, 3500.0)}
+    names = ["a", "b"] if mode == "both" else [mode]
+    inst = {n: FmpyInstance(fmu, n, cfg[n][0]) for n in names}
+    res = {n: [] for n in names}
+    for k in range(22):
+        for n in names:  # alternately
+            i = inst[n]
+            i.set({"rotor_speed_rpm": cfg[n][1], "feed_rate_kg_s": 1.0 if k < 3 else 0.0})
+            i.step(1e-3)
+            res[n].append(i.get())
+    for i in inst.values():
+        i.free()
+    print(json.dumps(res))
+    """
+    script = tmp_path / "alt.py"
+    from tests.fmu.conftest import REPO, fmu_env
+    import subprocess
+    import sys
+    import textwrap
+    script.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    runs = {}
+    for mode in ("both", "a", "b"):
+        r = subprocess.run([sys.executable, str(script), str(fmu_path), mode], cwd=tmp_path,
+                           env=fmu_env(), capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        runs[mode] = json.loads(r.stdout.splitlines()[-1])
+    assert runs["both"]["a"] == runs["a"]["a"]
+    assert runs["both"]["b"] == runs["b"]["b"]
+    assert runs["a"]["a"] != runs["b"]["b"]  # the two configurations do differ
+    assert runs["b"]["b"][-1]["energy_J"] > 0

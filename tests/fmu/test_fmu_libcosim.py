@@ -1,0 +1,44 @@
+"""A second, independent importer (OSP libcosim through libcosimpy) runs the same FMU and
+agrees with fmpy to round-off."""
+import numpy as np
+import pytest
+
+from tests.fmu.conftest import run_script
+
+pytestmark = pytest.mark.integration
+
+
+def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path):
+    code = f"""
+    import json, sys
+    from cosim.fmu_driver import run_fmpy, run_libcosim
+    runner = run_libcosim if sys.argv[-1] == "libcosim" else run_fmpy
+    inp = [(0.0, {{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}}),
+           (0.003, {{"feed_rate_kg_s": 0.0}}), (0.015, {{"rotor_speed_rpm": 3300.0}})]
+    r = runner({str(fmu_path)!r}, {{"segment_pool": 2, "hammer_count": 5}}, inp,
+               stop_time_s=0.024, step_s=1e-3)
+    print(json.dumps({{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items()
+                      if k not in ("log",)}}))
+    """
+    script_runs = {}
+    import subprocess
+    import sys
+    import textwrap
+    import json
+    from tests.fmu.conftest import REPO, fmu_env
+    path = tmp_path / "cmp.py"
+    path.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    for who in ("fmpy", "libcosim"):
+        r = subprocess.run([sys.executable, str(path), who], cwd=tmp_path, env=fmu_env(),
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        script_runs[who] = json.loads(r.stdout.strip().splitlines()[-1])
+    f, c = script_runs["fmpy"], script_runs["libcosim"]
+    assert f["status"] == c["status"] == "ok"
+    assert len(c["time_s"]) == 24 and len(f["time_s"]) == 25  # libcosim: after each step
+    np.testing.assert_allclose(c["time_s"], f["time_s"][1:], rtol=0, atol=1e-12)
+    for k in f:
+        if k in ("time_s", "status", "wall_s"):
+            continue
+        np.testing.assert_allclose(c[k], f[k][1:], rtol=1e-12, atol=1e-15, err_msg=k)
+    assert f["energy_J"][-1] > 0 and f["breakage_rate"][-1] > 0
