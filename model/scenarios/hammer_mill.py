@@ -26,7 +26,12 @@ outside the chamber; feeding one moves it to the release point and activates it 
 engine has no "add particles mid-run"). Batch mode: ``n_segments``
 (default 5, the study's batch) one after the other, ``batch_interval_s`` apart, from
 ``feed_start_s`` (default: when the rotor has reached speed, as in the study). Rate mode:
-one segment every m_segment / ``feed_rate_kg_s`` seconds. The fed mass counts fed segments
+one segment every m_segment / ``feed_rate_kg_s`` seconds. Controlled mode (the FMU's): a
+pool of ``n_segments`` segments, released by a feed rate that ``set_inputs`` may change at
+any time (a segment once the integral of the feed rate owes half of it, see
+``_feed_controlled``); with ``set_inputs(rotor_speed_rpm=...)`` the rotor speed, too, is set
+at run time (up to ``max_rotor_speed_rpm``, which sizes the time step), and ``step_to(t)``
+advances and returns the outputs over the interval (``observe``). The fed mass counts fed segments
 only. The model's bulk density is 912 kg/m^3, so a segment weighs 5.26 g and the batch of 5
 26.3 g (the study's 5 segments weighed 20.5 g: its roots were lighter than its stated
 density); eta is a mass ratio and does not depend on this.
@@ -230,7 +235,7 @@ def check_settings(s: MillSettings, geom: MillGeometry):
         check_range("batch_interval_s", s.batch_interval_s, 0.0, 60.0, unit="s")
     if s.feed_mode == "controlled":
         check_range("feed_rate_kg_s", s.feed_rate_kg_s or 0.0, 0.0, MAX_FEED_RATE_KG_S, unit="kg/s")
-    else:
+    elif s.feed_mode == "rate":
         if s.feed_rate_kg_s is None:
             raise ParameterError("feed_mode = 'rate' needs feed_rate_kg_s")
         positive("feed_rate_kg_s", s.feed_rate_kg_s, "kg/s")

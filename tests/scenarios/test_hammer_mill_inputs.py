@@ -38,6 +38,11 @@ def no_packing(monkeypatch):
     (dict(powder_max_elements=0), "powder_max_elements"),
     (dict(feed_mode="shovel"), "feed_mode"),
     (dict(geometry_changes={"rotor.tip_clearance_m": -0.001}), "hammers intersect"),
+    (dict(feed_mode="controlled", n_segments=500), "n_segments"),
+    (dict(feed_mode="controlled", n_segments=100), "more than the chamber can hold"),
+    (dict(feed_mode="controlled", feed_rate_kg_s=2.0), r"feed_rate_kg_s = 2.0 kg/s is outside"),
+    (dict(max_rotor_speed_rpm=2000.0), r"above max_rotor_speed_rpm"),
+    (dict(max_rotor_speed_rpm=1e5), "absurd"),
 ])
 def test_bad_settings_are_refused_before_the_run(kw, match):
     with pytest.raises(ParameterError, match=match):
