@@ -23,6 +23,26 @@ from pathlib import Path
 import numpy as np
 
 
+def fmu_digest(fmu_path):
+    """sha256 of what an FMU computes with: every file in it (names and contents) except the
+    parts a rebuild changes without changing the model (the model description's guid and
+    generation date, the bundle manifest's build time and commit). Two builds of the same
+    sources have the same digest; a run store keyed by it survives ``make fmu``."""
+    import hashlib
+    import re
+    import zipfile
+    h = hashlib.sha256()
+    with zipfile.ZipFile(fmu_path) as z:
+        for name in sorted(z.namelist()):
+            data = z.read(name)
+            if name == "modelDescription.xml":
+                data = re.sub(rb'(guid|generationDateAndTime)="[^"]*"', rb'\1=""', data)
+            elif name.endswith("astramill_bundle.json"):
+                data = re.sub(rb'"(built|git_commit)": [^,\n]*', rb'"\1": null', data)
+            h.update(name.encode() + b"\0" + data + b"\0")
+    return h.hexdigest()
+
+
 def _schedule(inputs):
     """[(t, {name: value}), ...] -> function t -> {name: value} (zero-order hold, each input
     keeps its last value)."""

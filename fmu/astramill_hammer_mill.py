@@ -342,18 +342,8 @@ class AstragalusHammerMill(Fmi2Slave):
         return f"{when}: {type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}"
 
     def _build(self):
-        from model.parameters import load_root_model
-        from model.scenarios.hammer_mill import HammerMill, MillSettings
-        root = load_root_model(self.root_model_file or None)
-        changes = {GEOMETRY_KEYS[k]: (int(getattr(self, k)) if k == "hammer_count"
-                                      else float(getattr(self, k))) for k in GEOMETRY_KEYS}
-        s = MillSettings(feed_mode="controlled", n_segments=int(self.segment_pool),
-                         feed_rate_kg_s=0.0, rotor_speed_rpm=0.0,
-                         max_rotor_speed_rpm=float(self.max_rotor_speed_rpm),
-                         element_radius_m=float(self.element_radius_m), seed=int(self.packing_seed),
-                         threads=int(self.threads) or None, duration_s=math.inf,
-                         output_every_s=1.0, geometry_changes=changes)
-        return HammerMill(root, s, log=lambda msg: self.log(str(msg), Fmi2Status.ok))
+        return build_mill({name: getattr(self, name) for name, *_ in PARAMETERS},
+                          log=lambda msg: self.log(str(msg), Fmi2Status.ok))
 
     def do_step(self, current_time, step_size):
         self._t_call = time.perf_counter()
@@ -410,23 +400,8 @@ class AstragalusHammerMill(Fmi2Slave):
                  f"{t['mill_s']:.6f} s of it in the mill's step_to", Fmi2Status.ok)
 
     def _read(self, row):
-        def fin(x, default=0.0):
-            x = float(x)
-            return x if math.isfinite(x) else default
-        self.breakage_rate = fin(row["eta_fed"])
-        self.shaft_power_W = fin(row["power_W"])
-        self.shaft_torque_Nm = fin(row["torque_Nm"])
-        self.powder_flow_kg_s = fin(row["powder_flow_kg_s"])
-        self.discharged_mass_kg = fin(row["discharged_mass_kg"])
-        self.powder_mass_kg = fin(row["powder_mass_kg"])
-        self.chamber_mass_kg = fin(row["chamber_mass_kg"])
-        self.fed_mass_kg = fin(row["fed_mass_kg"])
-        self.specific_energy_kWh_t = fin(row["specific_energy_kWh_t"])
-        self.energy_J = fin(row["energy_J"])
-        self.intact_bond_fraction = fin(row["intact_bond_fraction"], 1.0)
-        self.dem_time_s = fin(row["time_s"])
-        self.stage = int(row["stage"])
-        self.fed_segments = int(row["n_fed_segments"])
+        for name, value in outputs_from_row(row).items():
+            setattr(self, name, value)
 
     # .................................................................. FMU state
     def _values(self):
@@ -461,6 +436,50 @@ class AstragalusHammerMill(Fmi2Slave):
     def _fmu_state_from_bytes(data):
         import pickle
         return pickle.loads(data)
+
+
+def parameter_defaults(resources=None):
+    """The parameters' start values as the FMU declares them (design parameters from the
+    geometry file in ``resources/model/parameters``; default: this repository's)."""
+    res = resources or Path(__file__).resolve().parents[1]
+    inst = AstragalusHammerMill(instance_name="defaults", resources=str(res))
+    return {name: getattr(inst, name) for name, *_ in PARAMETERS}
+
+
+def build_mill(values, log=None):
+    """The mill the FMU runs, from the parameters' values (a dict by FMU name; missing ones
+    take their defaults): ``HammerMill`` in ``feed_mode="controlled"``. Used by the slave and
+    by the studies' direct runs, so both are the same code path."""
+    from model.parameters import load_root_model
+    from model.scenarios.hammer_mill import HammerMill, MillSettings
+    v = dict(parameter_defaults() if set(values) != {p[0] for p in PARAMETERS} else {})
+    v.update(values)
+    root = load_root_model(v["root_model_file"] or None)
+    changes = {GEOMETRY_KEYS[k]: (int(v[k]) if k == "hammer_count" else float(v[k]))
+               for k in GEOMETRY_KEYS}
+    s = MillSettings(feed_mode="controlled", n_segments=int(v["segment_pool"]),
+                     feed_rate_kg_s=0.0, rotor_speed_rpm=0.0,
+                     max_rotor_speed_rpm=float(v["max_rotor_speed_rpm"]),
+                     element_radius_m=float(v["element_radius_m"]), seed=int(v["packing_seed"]),
+                     threads=int(v["threads"]) or None, duration_s=math.inf,
+                     output_every_s=1.0, geometry_changes=changes)
+    return HammerMill(root, s, log=log)
+
+
+def outputs_from_row(row):
+    """The FMU's output values from a mill ``observe`` row (finite: NaN -> a documented
+    default)."""
+    def fin(x, default=0.0):
+        x = float(x)
+        return x if math.isfinite(x) else default
+    return dict(breakage_rate=fin(row["eta_fed"]), shaft_power_W=fin(row["power_W"]),
+                shaft_torque_Nm=fin(row["torque_Nm"]), powder_flow_kg_s=fin(row["powder_flow_kg_s"]),
+                discharged_mass_kg=fin(row["discharged_mass_kg"]),
+                powder_mass_kg=fin(row["powder_mass_kg"]), chamber_mass_kg=fin(row["chamber_mass_kg"]),
+                fed_mass_kg=fin(row["fed_mass_kg"]),
+                specific_energy_kWh_t=fin(row["specific_energy_kWh_t"]), energy_J=fin(row["energy_J"]),
+                intact_bond_fraction=fin(row["intact_bond_fraction"], 1.0), dem_time_s=fin(row["time_s"]),
+                stage=int(row["stage"]), fed_segments=int(row["n_fed_segments"]))
 
 
 def bundle_digest(folder):

@@ -28,6 +28,8 @@ Runners (the task a worker executes, dispatched on ``inputs["runner"]``):
 
 * ``"compression"`` - :func:`model.scenarios.uniaxial_compression.run_compression_test`
   with the root model and settings of the inputs;
+* ``"fmu"`` / ``"mill_direct"`` - one hammer-mill run through the FMU in fmpy, or through
+  the same mill API in this process (:func:`cosim.studies.mill_sweep.run_mill_task`);
 * ``"synthetic"`` - an analytic stand-in with seed-to-seed scatter (see
   :func:`synthetic_response`), so the whole campaign logic can be run and tested in seconds.
 
@@ -101,8 +103,10 @@ def canonical_json(inputs) -> str:
 
 
 def run_key(inputs) -> str:
-    """SHA-256 (hex) of the canonical JSON of the inputs."""
-    return hashlib.sha256(canonical_json(inputs).encode("ascii")).hexdigest()
+    """SHA-256 (hex) of the canonical JSON of the inputs. Top-level keys that start with "_"
+    say where to find something (e.g. ``_fmu_path``), not what is run, and are left out."""
+    keyed = {k: v for k, v in inputs.items() if not str(k).startswith("_")}
+    return hashlib.sha256(canonical_json(keyed).encode("ascii")).hexdigest()
 
 
 def model_code_tag(repo: Path = REPO) -> str:
@@ -216,6 +220,9 @@ def execute(inputs: dict, options: dict | None = None) -> dict:
             out = _run_compression(inputs)
         elif kind == "synthetic":
             out = _run_synthetic(inputs, float(options.get("synthetic_delay_s", 0.0)))
+        elif kind in ("fmu", "mill_direct"):
+            from cosim.studies.mill_sweep import run_mill_task
+            out = run_mill_task(inputs, options)
         else:
             raise ValueError(f"unknown runner {kind!r}")
         out["status"] = "ok"

@@ -1,24 +1,36 @@
-"""Hammer mill: plots of one run, and a rotor-speed sweep.
+"""Hammer mill: rotor-speed sweeps through the FMU, and plots of one run.
 
     python -m cosim.studies.mill_sweep --out runs/mill_sweep [--rpms 1500,2000,2500,2840,3500]
-                                       [--duration 0.2] [--seeds 0,1] [--element-radius 0.0015]
+        [--feed-rates 1.0] [--feed-mass 0.0263] [--horizons 0.2] [--seeds 0,1]
+        [--param hammer_count=4,6] [--fmu build/AstragalusHammerMill.fmu] [--direct]
+        [--workers 2] [--scheduler tcp://host:8786]
 
-Each run is one batch (``model.scenarios.hammer_mill.run_mill``) at a constant rotor speed,
-started at speed; the seed picks the segments' packings and orientations, and the feed's
-timing (a segment is released when the last has been drawn in) follows from the breakage,
-so single runs scatter: give several seeds and each speed's row is their mean. Outputs:
-``DIR/rpm_<speed>_seed_<seed>/`` per run, ``DIR/runs.csv`` (one row per run: rpm, seed, tip
-speed, final eta, mean shaft power and torque over the run, energy, specific energy, final
-intact-bond fraction, segments fed and the time the last one was released),
-``DIR/sweep.csv`` (per speed: the means, the standard deviations of eta and power, the
-number of seeds) and ``DIR/sweep.png``. A sweep run again into the same folder reuses the
-runs it finished. ``plot_run(DIR)`` turns one run's ``mill_timeseries.csv`` into
-``DIR/mill_timeseries.png`` (eta with the stages, power and torque, masses, bonds).
+A sweep is a full factorial of rotor speeds, feed rates, horizons, FMU parameter values
+(``--param NAME=V1,V2``, any parameter of the FMU) and packing seeds. Each run loads the FMU
+in fmpy (``cosim.fmu_driver.run_fmpy``, 1 ms communication steps): the rotor at its speed
+from t = 0 (started at speed, as in the study) and the feed at the feed rate until the feed
+mass (default the study's batch of 5 segments) has been asked for; the mill releases the
+segments one at a time as its inlet clears. ``--direct`` runs the same mill through its own
+API in the worker (``HammerMill.step_to``, the FMU's code path: same outputs to the last
+bit, tested) for users without a built FMU. Runs go out through the calibration campaign's
+executor (local processes, or Dask with ``--scheduler``) with a progress bar; each is stored
+under the SHA-256 of its full inputs, the FMU's content digest included
+(``cosim.fmu_driver.fmu_digest``: a rebuild of the same sources keeps it), in ``DIR/runs/``,
+so a sweep run again after an interruption, or extended, redoes only what is missing.
+
+Outputs: ``DIR/runs.csv`` (one row per run: its conditions and seed, the outputs at the end,
+eta at each quarter of the horizon, mean shaft power and torque since the first feed,
+energy, specific energy, masses), ``DIR/sweep.csv`` (per condition: the means over the seeds,
+the sds of eta, power and specific energy, the seed count), ``DIR/sweep.json``,
+``DIR/sweep.png`` (final eta, mean power and specific energy against speed, seed sd as error
+bars) and ``DIR/sweep_eta_time.png`` (eta against time per condition). ``plot_run(DIR)``
+turns one direct run's ``mill_timeseries.csv`` into ``DIR/mill_timeseries.png``.
 
 ``run(root, out_dir)`` is the short batch run of ``make run`` (cosim.studies.main_job).
 """
 import argparse
 import csv
+import itertools
 import json
 import math
 import sys
@@ -27,17 +39,25 @@ from pathlib import Path
 
 import numpy as np
 
+REPO = Path(__file__).resolve().parents[2]
 STAGE_COLOURS = {1: "tab:green", 2: "tab:orange", 3: "tab:red"}
 STAGE_NAMES = {1: "I intact cluster", 2: "II dispersion, bond breakage", 3: "III fine fragments"}
 
 
 def read_series(path):
+    """A CSV as {column: numpy array}: numbers as floats, other columns as strings."""
     with open(path) as f:
         r = csv.reader(f)
         head = next(r)
-        rows = [[float(x) for x in line] for line in r if line]
-    a = np.array(rows) if rows else np.zeros((0, len(head)))
-    return {h: a[:, k] for k, h in enumerate(head)}
+        rows = [line for line in r if line]
+    out = {}
+    for k, h in enumerate(head):
+        col = [line[k] if k < len(line) else "" for line in rows]
+        try:
+            out[h] = np.array([float(x) if x != "" else math.nan for x in col])
+        except ValueError:
+            out[h] = np.array(col, dtype=object)
+    return out
 
 
 def _plt():
@@ -111,112 +131,306 @@ def mean_power_W(res):
     return f["energy_J"] / span if span > 0 else math.nan
 
 
-def _run_row(res, rpm, seed, duration_s, wall_s):
-    f = res.summary["final"]
-    power = mean_power_W(res)
-    return dict(rotor_speed_rpm=float(rpm), seed=int(seed),
-                tip_speed_m_s=res.summary["tip_speed_m_s"],
-                eta=f["eta"], eta_discharged=f["eta_discharged"], mean_power_W=power,
-                mean_torque_Nm=power / (rpm * 2 * math.pi / 60) if rpm > 0 else math.nan,
-                energy_J=f["energy_J"], specific_energy_kWh_t=f["specific_energy_kWh_t"],
-                intact_bond_fraction=f["intact_bond_fraction"], stage=f["stage"],
-                n_segments_fed=res.summary["n_segments_fed"],
-                last_feed_s=max(res.summary["feed_times_s"], default=math.nan),
-                duration_s=duration_s, real_time_factor=res.summary["real_time_factor"],
-                wall_s=round(wall_s, 1))
+# ---------------------------------------------------------------------- sweeps through the FMU
+BATCH_SEGMENTS = 5           # the study's batch
+SEGMENT_MASS_KG = 0.005264680968885777  # a 14 x 37.5 mm segment at 912 kg/m^3 (the mill's)
+FMU_DEFAULT = REPO / "build" / "AstragalusHammerMill.fmu"
 
 
-def _read_rows(path):
-    if not Path(path).exists():
-        return []
-    with open(path) as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+def feed_schedule(rpm, feed_rate_kg_s, feed_mass_kg, step_s):
+    """Zero-order-hold input schedule: the rotor at ``rpm`` from t = 0 (started at speed) and
+    the feed at ``feed_rate_kg_s`` until ``feed_mass_kg`` has been asked for (rounded up to
+    whole communication steps), then none. The mill releases a segment once the feed owes half
+    of one, one at a time as the inlet clears: a high rate over a short time is the study's
+    batch."""
+    on = 0.0 if feed_rate_kg_s <= 0 or feed_mass_kg <= 0 else \
+        math.ceil(feed_mass_kg / feed_rate_kg_s / step_s - 1e-9) * step_s
+    sched = [[0.0, {"rotor_speed_rpm": float(rpm), "feed_rate_kg_s": float(feed_rate_kg_s if on else 0.0)}]]
+    if on:
+        sched.append([on, {"feed_rate_kg_s": 0.0}])
+    return sched
+
+
+def run_inputs(rpm, seed, horizon_s, feed_rate_kg_s=1.0, feed_mass_kg=BATCH_SEGMENTS * SEGMENT_MASS_KG,
+               parameters=None, step_s=1e-3, fmu=None, direct=False):
+    """The store inputs of one run: through the FMU (``fmu``: its path; keyed by its content
+    digest, not its path) or, with ``direct``, through the same mill API in the worker (keyed
+    by the model sources)."""
+    params = dict(parameters or {})
+    params["packing_seed"] = int(seed)
+    d = dict(parameters=params, schedule=feed_schedule(rpm, feed_rate_kg_s, feed_mass_kg, step_s),
+             stop_time_s=float(horizon_s), step_s=float(step_s),
+             condition=dict(rotor_speed_rpm=float(rpm), feed_rate_kg_s=float(feed_rate_kg_s),
+                            feed_mass_kg=float(feed_mass_kg), horizon_s=float(horizon_s)))
+    if direct:
+        from cosim.calibration.executor import model_code_tag
+        d.update(runner="mill_direct", code=_mill_code_tag())
+    else:
+        from cosim.fmu_driver import fmu_digest
+        fmu = Path(fmu or FMU_DEFAULT).resolve()
+        d.update(runner="fmu", fmu_digest=fmu_digest(fmu), _fmu_path=str(fmu))
+    return d
+
+
+def _mill_code_tag():
+    import hashlib
+    h = hashlib.sha256()
+    for sub in ("model", "fmu/astramill_hammer_mill.py"):
+        p = REPO / sub
+        for f in (sorted(p.rglob("*.py")) + sorted(p.rglob("*.json"))) if p.is_dir() else [p]:
+            if ".cache" in f.parts or "__pycache__" in f.parts:
+                continue
+            h.update(str(f.relative_to(REPO)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return "mill-" + h.hexdigest()[:16]
+
+
+def _direct(inputs):
+    """The run through the mill's own API: what the FMU's doStep does, step by step."""
+    sys.path.insert(0, str(REPO / "fmu"))
+    try:
+        from astramill_hammer_mill import build_mill, outputs_from_row
+    finally:
+        sys.path.remove(str(REPO / "fmu"))
+    from cosim.fmu_driver import _grid, _schedule
+    mill = build_mill(inputs["parameters"])
+    at = _schedule(inputs["schedule"])
+    grid = _grid(0.0, inputs["stop_time_s"], inputs["step_s"])
+    inp = {"rotor_speed_rpm": 0.0, "feed_rate_kg_s": 0.0}
+    rows = [(0.0, outputs_from_row(mill.observe()))]
+    for k in range(len(grid) - 1):
+        inp.update(at(grid[k]))
+        mill.set_inputs(**inp)
+        rows.append((grid[k + 1], outputs_from_row(mill.step_to(grid[k + 1]))))
+    res = {"time_s": np.array([r[0] for r in rows])}
+    for name in rows[0][1]:
+        res[name] = np.array([r[1][name] for r in rows])
+    res["status"] = "ok"
+    return res
+
+
+def run_mill_task(inputs, options=None):
+    """Executor runner ``fmu`` / ``mill_direct``: one run; result = the features, curve = the
+    time series of every output."""
+    t = time.time()
+    if inputs["runner"] == "fmu":
+        from cosim.fmu_driver import run_fmpy
+        r = run_fmpy(inputs["_fmu_path"], inputs["parameters"], inputs["schedule"],
+                     stop_time_s=inputs["stop_time_s"], step_s=inputs["step_s"])
+        if r["status"] != "ok":
+            msgs = [m["message"] for m in r["log"] if m["status"] > 0]
+            raise RuntimeError(f"{r['status']}: {' | '.join(msgs[-3:])}")
+    else:
+        r = _direct(inputs)
+    curve = {k: v for k, v in r.items() if isinstance(v, np.ndarray)}
+    return {"result": features(curve, inputs, time.time() - t), "curve": curve}
+
+
+def features(c, inputs, wall_s=math.nan):
+    """One run's numbers: final outputs, mean shaft power since the first feed, specific
+    energy, and eta at each quarter of the horizon."""
+    t = c["time_s"]
+    fed = c["fed_mass_kg"] > 0
+    t0 = float(t[np.argmax(fed)]) if fed.any() else 0.0
+    T = float(t[-1])
+    e = float(c["energy_J"][-1])
+    powder = float(c["powder_mass_kg"][-1])
+    rpm = inputs["condition"]["rotor_speed_rpm"]
+    out = dict(time_s=T, breakage_rate=float(c["breakage_rate"][-1]), energy_J=e,
+               mean_power_W=e / (T - t0) if T > t0 else 0.0,
+               specific_energy_kWh_t=e / (powder * 3600.0) if powder > 0 else math.nan,
+               fed_mass_kg=float(c["fed_mass_kg"][-1]), powder_mass_kg=powder,
+               discharged_mass_kg=float(c["discharged_mass_kg"][-1]),
+               chamber_mass_kg=float(c["chamber_mass_kg"][-1]),
+               intact_bond_fraction=float(c["intact_bond_fraction"][-1]),
+               stage=int(c["stage"][-1]), fed_segments=int(c["fed_segments"][-1]),
+               first_feed_s=t0, wall_s=round(wall_s, 2))
+    out["mean_torque_Nm"] = out["mean_power_W"] / (rpm * 2 * math.pi / 60) if rpm > 0 else 0.0
+    for q in (0.25, 0.5, 0.75, 1.0):
+        out[f"eta_at_{q * T:.4g}s"] = float(np.interp(q * T, t, c["breakage_rate"]))
+    return out
+
+
+def _factorial(rpms, feed_rates, horizons, seeds, params):
+    names = sorted(params)
+    for combo in itertools.product(*(params[n] for n in names)):
+        for h in horizons:
+            for f in feed_rates:
+                for rpm in rpms:
+                    for seed in seeds:
+                        yield dict(zip(names, combo)), float(rpm), float(f), float(h), int(seed)
+
+
+def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=None,
+          feed_mass_kg=BATCH_SEGMENTS * SEGMENT_MASS_KG, step_s=1e-3, fmu=None, direct=False,
+          workers=None, scheduler=None, progress=True, plots=True):
+    """Full factorial of rotor speeds x feed rates x horizons x FMU parameter values (``params``:
+    {name: [values]}) x seeds, through the FMU in fmpy (default) or the mill's own API
+    (``direct``). Runs go out through the campaign's executor (local processes, or Dask with
+    ``scheduler``), each stored under the hash of its full inputs (the FMU's content digest
+    included) in ``DIR/runs/``: a sweep run again (interrupted or extended) redoes only what
+    is missing. Writes ``runs.csv`` (every run), ``sweep.csv`` (means and sds over the seeds)
+    and the plots; returns (runs, rows)."""
+    from cosim.calibration.executor import RunStore, make_executor
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not direct:
+        fmu = Path(fmu or FMU_DEFAULT)
+        if not fmu.exists():
+            if Path(fmu).resolve() != FMU_DEFAULT.resolve():
+                raise FileNotFoundError(f"FMU {fmu} not found")
+            from fmu.build import build
+            build(FMU_DEFAULT.parent)
+    params = {k: list(v) for k, v in (params or {}).items()}
+    todo = list(_factorial(rpms, feed_rates, horizons, seeds, params))
+    items = [run_inputs(rpm, seed, h, f, feed_mass_kg, p, step_s, fmu, direct)
+             for p, rpm, f, h, seed in todo]
+    store = RunStore(out)
+    with make_executor(workers=workers or min(2, len(items)), scheduler=scheduler, threads=1,
+                       progress=progress) as ex:
+        records = ex.run(items, store, desc="mill sweep")
+        executed, reused = ex.executed, ex.reused
+    runs = []
+    for (p, rpm, f, h, seed), rec in zip(todo, records):
+        if rec["status"] != "ok":
+            raise RuntimeError(f"run at {rpm:g} r/min, seed {seed}, {p} failed: {rec['error']}")
+        row = dict(rotor_speed_rpm=rpm, feed_rate_kg_s=f, feed_mass_kg=feed_mass_kg, horizon_s=h,
+                   **p, seed=seed, key=rec["key"][:12])
+        row.update({k: (math.nan if v is None else v) for k, v in rec["result"].items()})
+        runs.append(row)
+    write_rows(runs, out / "runs.csv")
+    rows = mean_rows(runs)
+    write_rows(rows, out / "sweep.csv")
+    (out / "sweep.json").write_text(json.dumps(dict(
+        runner="mill_direct" if direct else "fmu", fmu=None if direct else str(fmu),
+        fmu_digest=None if direct else items[0].get("fmu_digest"), executed=executed,
+        reused=reused, runs=len(runs)), indent=2) + "\n")
+    if plots:
+        plot_sweep(rows, out / "sweep.png")
+        plot_eta_time(out, store, todo, records, out / "sweep_eta_time.png")
+    return runs, rows
+
+
+CONDITION_KEYS = ("rotor_speed_rpm", "feed_rate_kg_s", "feed_mass_kg", "horizon_s")
+SPREAD_KEYS = ("breakage_rate", "mean_power_W", "specific_energy_kWh_t")
 
 
 def mean_rows(runs):
-    """One row per rotor speed: the means over its seeds, with the standard deviations of
-    eta and power (0 for a single seed) and the number of seeds."""
+    """One row per condition (everything but the seed): the means over its seeds, the
+    standard deviations of eta, power and specific energy (0 for one seed), the seed count."""
+    skip = {"seed", "key", "wall_s"}
+    cond = [k for k in runs[0] if k not in skip and k in CONDITION_KEYS + tuple(_param_keys(runs))]
+    groups = {}
+    for r in runs:
+        groups.setdefault(tuple(r[k] for k in cond), []).append(r)
     out = []
-    for rpm in sorted({r["rotor_speed_rpm"] for r in runs}):
-        rs = [r for r in runs if r["rotor_speed_rpm"] == rpm]
-        row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0] if k != "seed"}
-        for k in ("eta", "mean_power_W"):
-            row[f"{k}_sd"] = float(np.std([r[k] for r in rs], ddof=1)) if len(rs) > 1 else 0.0
+    for key, rs in groups.items():
+        row = dict(zip(cond, key))
+        for k in rs[0]:
+            if k in skip or k in cond or not isinstance(rs[0][k], (int, float)):
+                continue
+            v = np.array([r[k] for r in rs], float)
+            row[k] = float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
+        for k in SPREAD_KEYS:
+            v = np.array([r[k] for r in rs], float)
+            v = v[np.isfinite(v)]
+            row[f"{k}_sd"] = float(np.std(v, ddof=1)) if v.size > 1 else 0.0
         row["n_seeds"] = len(rs)
         out.append(row)
     return out
 
 
-def sweep(rpms, duration_s, out_dir, element_radius_m=None, n_segments=5, seeds=(0,), root=None,
-          progress=True, **settings):
-    """Batch runs at each rotor speed and seed (the seed picks the segments' packings and
-    orientations); returns the rows of sweep.csv (means over the seeds). Every run's row is
-    in runs.csv; a sweep run again into the same folder reuses the finished runs (same speed,
-    seed, duration, element size and batch)."""
-    from model.parameters import load_root_model
-    from model.scenarios.hammer_mill import MillSettings, run_mill, DEFAULT_ELEMENT_RADIUS_M
-    root = root or load_root_model()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    r_el = element_radius_m or DEFAULT_ELEMENT_RADIUS_M
-    done = [r for r in _read_rows(out / "runs.csv")
-            if r["duration_s"] == duration_s and r.get("element_radius_m") == r_el
-            and r.get("n_segments") == n_segments]
-    runs = []
-    for rpm in rpms:
-        for seed in seeds:
-            old = [r for r in done if r["rotor_speed_rpm"] == float(rpm) and r["seed"] == seed]
-            if old:
-                runs.append(old[0])
-                continue
-            s = MillSettings(rotor_speed_rpm=float(rpm), duration_s=duration_s,
-                             n_segments=n_segments, element_radius_m=r_el, seed=int(seed),
-                             progress=progress, snapshot_times_s=[], **settings)
-            t = time.time()
-            res = run_mill(root, s, out / f"rpm_{rpm:g}_seed_{int(seed)}")
-            row = _run_row(res, rpm, seed, duration_s, time.time() - t)
-            row.update(element_radius_m=r_el, n_segments=n_segments)
-            runs.append(row)
-            print(json.dumps(row), flush=True)
-            write_sweep(runs + [r for r in done if r not in runs], out, "runs.csv")
-    rows = mean_rows(runs)
-    write_sweep(rows, out)
-    plot_sweep(rows, out / "sweep.png")
-    return rows
+def _param_keys(runs):
+    known = set(CONDITION_KEYS) | {"seed", "key"}
+    return [k for k in runs[0] if k not in known and k in _PARAMETER_NAMES]
+
+
+def _fmu_parameter_names():
+    sys.path.insert(0, str(REPO / "fmu"))
+    try:
+        from astramill_hammer_mill import PARAMETERS
+    finally:
+        sys.path.remove(str(REPO / "fmu"))
+    return {p[0] for p in PARAMETERS}
+
+
+_PARAMETER_NAMES = _fmu_parameter_names()
+
+
+def write_rows(rows, path):
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in r.items()})
 
 
 def write_sweep(rows, out, name="sweep.csv"):
-    keys = list(rows[0].keys())
-    with open(Path(out) / name, "w") as f:
-        f.write(",".join(keys) + "\n")
-        for r in rows:
-            f.write(",".join(f"{r[k]:.6g}" for k in keys) + "\n")
+    write_rows(rows, Path(out) / name)
+
+
+def _others(rows):
+    """The conditions other than speed that vary, and each row's label for them."""
+    keys = [k for k in rows[0] if k in ("feed_rate_kg_s", "horizon_s") or k in _PARAMETER_NAMES]
+    vary = [k for k in keys if len({r[k] for r in rows}) > 1]
+    return vary, [", ".join(f"{k} = {r[k]:g}" for k in vary) for r in rows]
 
 
 def plot_sweep(rows, path):
+    """Final breakage rate, mean shaft power and specific energy against rotor speed, the
+    seed scatter (sd) as error bars; one line per combination of the other varied conditions."""
     plt = _plt()
-    rpm = np.array([r["rotor_speed_rpm"] for r in rows])
-    eta = np.array([r["eta"] for r in rows])
-    p = np.array([r["mean_power_W"] for r in rows])
-    eta_sd = np.array([r.get("eta_sd", 0.0) for r in rows])
-    p_sd = np.array([r.get("mean_power_W_sd", 0.0) for r in rows])
+    vary, labels = _others(rows)
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4.0))
+    for lab in dict.fromkeys(labels):
+        sel = sorted((r for r, l in zip(rows, labels) if l == lab), key=lambda r: r["rotor_speed_rpm"])
+        rpm = [r["rotor_speed_rpm"] for r in sel]
+        for ax, k, scale in ((axs[0], "breakage_rate", 100), (axs[1], "mean_power_W", 1),
+                             (axs[2], "specific_energy_kWh_t", 1)):
+            ax.errorbar(rpm, [scale * r[k] for r in sel],
+                        yerr=[scale * r.get(f"{k}_sd", 0.0) for r in sel], fmt="o-", capsize=3,
+                        label=lab or None)
+    axs[0].set_ylabel("breakage rate at the end (%)")
+    axs[1].set_ylabel("mean shaft power (W)")
+    axs[2].set_ylabel("specific energy (kWh/t of powder)")
     n = int(min(r.get("n_seeds", 1) for r in rows))
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    ax.errorbar(rpm, 100 * eta, yerr=100 * eta_sd, fmt="o-", capsize=3,
-                label="breakage rate eta (left)")
-    ax.set_xlabel("rotor speed (r/min)")
-    ax.set_ylabel("breakage rate at the end of the run (%)")
-    ax2 = ax.twinx()
-    ax2.errorbar(rpm, p, yerr=p_sd, fmt="s--", color="tab:red", capsize=3,
-                 label="mean shaft power (right)")
-    ax2.set_ylabel("mean shaft power (W)", color="tab:red")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
-    ax.grid(alpha=0.3)
-    seeds = f", mean and sd of {n} seeds" if n > 1 else ""
-    ax.set_title(f"hammer mill speed sweep ({rows[0]['duration_s']:g} s per run{seeds})",
+    for ax in axs:
+        ax.set_xlabel("rotor speed (r/min)")
+        ax.grid(alpha=0.3)
+        if vary:
+            ax.legend(fontsize=7)
+    h = rows[0].get("horizon_s", rows[0].get("time_s", math.nan))
+    fig.suptitle(f"hammer mill speed sweep ({h:g} s per run; mean and sd of {n} seed(s))",
                  fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_eta_time(out, store, todo, records, path):
+    """Breakage rate against time, per condition: the mean over the seeds with the band of
+    their range."""
+    plt = _plt()
+    groups = {}
+    for (p, rpm, f, h, seed), rec in zip(todo, records):
+        groups.setdefault((rpm, f, h, tuple(sorted(p.items()))), []).append(rec["key"])
+    fig, ax = plt.subplots(figsize=(7, 4.3))
+    for (rpm, f, h, p), keys in sorted(groups.items()):
+        curves = [store.load_curve(k) for k in keys]
+        t = curves[0]["time_s"]
+        eta = np.array([np.interp(t, c["time_s"], c["breakage_rate"]) for c in curves])
+        extra = ", ".join(f"{k} {v:g}" for k, v in p if len({dict(q).get(k) for *_, q in groups}) > 1)
+        lab = f"{rpm:g} r/min" + (f", {extra}" if extra else "")
+        line, = ax.plot(t, 100 * eta.mean(axis=0), lw=1.5, label=lab)
+        if len(curves) > 1:
+            ax.fill_between(t, 100 * eta.min(axis=0), 100 * eta.max(axis=0), color=line.get_color(),
+                            alpha=0.15)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("breakage rate (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("breakage rate through the FMU (mean of the seeds, band: their range)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -233,14 +447,40 @@ def run(root, out_dir, duration_s=0.06):
                 element_radius_m=res.summary["element_radius_m"], stages=res.summary["stages"])
 
 
+def _floats(text):
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
+def _param_arg(items):
+    """--param hammer_count=4,6 --param tip_clearance_m=0.003 -> {name: [values]}"""
+    out = {}
+    for it in items or []:
+        name, _, vals = it.partition("=")
+        if name not in _PARAMETER_NAMES:
+            raise SystemExit(f"--param {name}: not an FMU parameter; allowed: {sorted(_PARAMETER_NAMES)}")
+        conv = int if name in ("hammer_count", "packing_seed", "threads", "segment_pool") else float
+        out[name] = [conv(float(v)) if conv is int else conv(v) for v in vals.split(",")]
+    return out
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_sweep")
+    ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_sweep",
+                                 description="Rotor-speed sweeps of the hammer mill through its FMU")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--rpms", default="1500,2000,2500,2840,3500")
-    ap.add_argument("--duration", type=float, default=0.06)
-    ap.add_argument("--element-radius", type=float, default=None)
-    ap.add_argument("--segments", type=int, default=5)
-    ap.add_argument("--seeds", default="0", help="comma list: runs per speed, averaged")
+    ap.add_argument("--rpms", default="1500,2000,2500,2840,3500", help="r/min, comma list")
+    ap.add_argument("--feed-rates", default="1.0", help="kg/s, comma list (while feeding)")
+    ap.add_argument("--feed-mass", type=float, default=BATCH_SEGMENTS * SEGMENT_MASS_KG,
+                    help="kg fed per run (default: the study's batch of 5 segments)")
+    ap.add_argument("--horizons", "--duration", default="0.2", help="simulated s per run, comma list")
+    ap.add_argument("--seeds", default="0", help="packing seeds, comma list (averaged)")
+    ap.add_argument("--param", action="append", help="NAME=V1,V2 an FMU parameter to sweep")
+    ap.add_argument("--step", type=float, default=1e-3, help="communication step, s")
+    ap.add_argument("--fmu", default=None, help=f"FMU file (default {FMU_DEFAULT.relative_to(REPO)}, "
+                                                f"built when missing)")
+    ap.add_argument("--direct", action="store_true",
+                    help="run the mill's own API in the workers instead of the FMU (same code path)")
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--scheduler", default=None, help="dask.distributed scheduler address")
     ap.add_argument("--plot-only", action="store_true", help="re-plot DIR/sweep.csv")
     a = ap.parse_args(argv)
     if a.plot_only:
@@ -248,10 +488,15 @@ def main(argv=None):
             rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
         plot_sweep(rows, Path(a.out) / "sweep.png")
         return 0
-    rpms = [float(x) for x in a.rpms.split(",")]
-    sweep(rpms, a.duration, a.out, a.element_radius, a.segments,
-          [int(x) for x in a.seeds.split(",")])
-    print(f"sweep in {a.out}/sweep.csv, plot {a.out}/sweep.png")
+    runs, rows = sweep(a.out, _floats(a.rpms), _floats(a.feed_rates), _floats(a.horizons),
+                       [int(x) for x in a.seeds.split(",")], _param_arg(a.param), a.feed_mass,
+                       a.step, a.fmu, a.direct, a.workers, a.scheduler)
+    for r in rows:
+        print(f"{r['rotor_speed_rpm']:6.0f} r/min: eta {r['breakage_rate']:.3f} (sd "
+              f"{r['breakage_rate_sd']:.3f}), mean power {r['mean_power_W']:.0f} W, "
+              f"{r['specific_energy_kWh_t']:.2f} kWh/t, {r['n_seeds']} seed(s)")
+    print(f"runs {a.out}/runs.csv, sweep {a.out}/sweep.csv, plots {a.out}/sweep.png, "
+          f"{a.out}/sweep_eta_time.png")
     return 0
 
 

@@ -3,7 +3,7 @@ line naming the variable, the value and the allowed range, with the importer (fm
 still alive afterwards. Each case runs in its own process."""
 import pytest
 
-from tests.fmu.conftest import run_script
+from tests.conftest import run_script
 
 pytestmark = pytest.mark.integration
 

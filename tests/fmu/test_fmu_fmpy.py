@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.fmu.conftest import FMU_CACHE, run_script
+from tests.conftest import FMU_CACHE, run_script
 
 pytestmark = pytest.mark.integration
 SMALL = {"segment_pool": 2}
@@ -95,7 +95,7 @@ def test_two_instances_stepped_alternately_match_separate_runs(fmu_path, tmp_pat
     print(json.dumps(res))
     """
     script = tmp_path / "alt.py"
-    from tests.fmu.conftest import REPO, fmu_env
+    from tests.conftest import REPO, fmu_env
     import subprocess
     import sys
     import textwrap

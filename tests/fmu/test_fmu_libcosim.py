@@ -3,7 +3,7 @@ agrees with fmpy to round-off."""
 import numpy as np
 import pytest
 
-from tests.fmu.conftest import run_script
+from tests.conftest import run_script
 
 pytestmark = pytest.mark.integration
 
@@ -25,7 +25,7 @@ def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path):
     import sys
     import textwrap
     import json
-    from tests.fmu.conftest import REPO, fmu_env
+    from tests.conftest import REPO, fmu_env
     path = tmp_path / "cmp.py"
     path.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
     for who in ("fmpy", "libcosim"):

@@ -4,7 +4,7 @@ import textwrap
 
 import pytest
 
-from tests.fmu.conftest import run_script
+from tests.conftest import run_script
 
 pytestmark = pytest.mark.integration
 

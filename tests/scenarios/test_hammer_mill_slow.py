@@ -46,10 +46,12 @@ def test_breakage_and_power_rise_with_rotor_speed(tmp_path):
     12 min on one core). Single runs scatter: the feed releases a segment when the last has
     been drawn into the chamber, so its timing follows the breakage (README: the sweep)."""
     from cosim.studies.mill_sweep import sweep
-    rows = sweep([1500.0, 2500.0, 3500.0], 0.2, tmp_path, seeds=(0, 1), progress=False)
-    eta = [r["eta"] for r in rows]
+    _, rows = sweep(tmp_path, [1500.0, 2500.0, 3500.0], horizons=(0.2,), seeds=(0, 1),
+                    progress=False)
+    rows = sorted(rows, key=lambda r: r["rotor_speed_rpm"])
+    eta = [r["breakage_rate"] for r in rows]
     power = [r["mean_power_W"] for r in rows]
     assert eta[0] < eta[1] < eta[2]
     assert power[0] < power[1] < power[2]
-    assert all(r["n_segments_fed"] == 5 for r in rows)  # the feed keeps up at every speed
+    assert all(r["fed_segments"] == 5 for r in rows)  # the feed keeps up at every speed
     assert (tmp_path / "sweep.png").exists()

@@ -22,8 +22,8 @@ def test_powder_is_the_same_size_at_every_resolution(size_m, r_m, expected):
 
 
 def test_sweep_table_and_plot(tmp_path):
-    rows = [dict(rotor_speed_rpm=r, eta=e, mean_power_W=p, duration_s=0.1)
-            for r, e, p in ((1500, 0.1, 300.0), (2840, 0.3, 900.0))]
+    rows = [dict(rotor_speed_rpm=r, breakage_rate=e, mean_power_W=p, specific_energy_kWh_t=3.0,
+                 horizon_s=0.1) for r, e, p in ((1500, 0.1, 300.0), (2840, 0.3, 900.0))]
     write_sweep(rows, tmp_path)
     s = read_series(tmp_path / "sweep.csv")
     assert list(s["rotor_speed_rpm"]) == [1500, 2840]
@@ -32,25 +32,66 @@ def test_sweep_table_and_plot(tmp_path):
     assert (tmp_path / "sweep.png").stat().st_size > 1000
 
 
-def test_sweep_averages_seeds_and_reuses_finished_runs(tmp_path):
-    """Runs already in runs.csv (same speed, seed, duration, element size, batch) are not
-    run again; each speed's row is the mean over its seeds, with the spread."""
-    from cosim.studies.mill_sweep import sweep
-    from model.scenarios.hammer_mill import DEFAULT_ELEMENT_RADIUS_M
-    keys = ("eta", "eta_discharged", "mean_power_W", "energy_J")
+def test_feed_schedule_is_the_batch_at_the_feed_rate():
+    from cosim.studies.mill_sweep import feed_schedule
+    s = feed_schedule(2840, 1.0, 0.0263, 1e-3)
+    assert s == [[0.0, {"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}],
+                 [0.027, {"feed_rate_kg_s": 0.0}]]  # rounded up to whole steps
+    assert feed_schedule(2000, 0.0, 0.0263, 1e-3) == [[0.0, {"rotor_speed_rpm": 2000.0,
+                                                             "feed_rate_kg_s": 0.0}]]
+
+
+def test_sweep_rows_average_the_seeds():
+    from cosim.studies.mill_sweep import mean_rows
     runs = []
-    for rpm, seed, eta, p in ((1500, 0, 0.1, 300.0), (1500, 1, 0.2, 500.0),
-                              (2840, 0, 0.5, 800.0), (2840, 1, 0.7, 1000.0)):
-        runs.append(dict(rotor_speed_rpm=rpm, seed=seed, eta=eta, eta_discharged=eta / 2,
-                         mean_power_W=p, energy_J=p * 0.2, duration_s=0.2,
-                         element_radius_m=DEFAULT_ELEMENT_RADIUS_M, n_segments=5))
-    write_sweep(runs, tmp_path, "runs.csv")
-    rows = sweep([1500, 2840], 0.2, tmp_path, seeds=(0, 1), progress=False)  # runs nothing
-    assert [r["rotor_speed_rpm"] for r in rows] == [1500, 2840]
-    assert rows[0]["eta"] == pytest.approx(0.15) and rows[1]["mean_power_W"] == pytest.approx(900.0)
-    assert rows[1]["mean_power_W_sd"] == pytest.approx(math.sqrt(2) * 100.0)
-    assert all(r["n_seeds"] == 2 for r in rows) and "seed" not in rows[0]
-    s = read_series(tmp_path / "sweep.csv")
-    assert list(s["eta"]) == pytest.approx([0.15, 0.6])
-    assert not any(p.name.startswith("rpm_") for p in tmp_path.iterdir())
-    assert set(keys) <= set(rows[0])
+    for rpm, seed, eta, p, hc in ((1500, 0, 0.1, 300.0, 4), (1500, 1, 0.2, 500.0, 4),
+                                  (2840, 0, 0.5, 800.0, 4), (2840, 1, 0.7, 1000.0, 4),
+                                  (2840, 0, 0.6, 900.0, 6)):
+        runs.append(dict(rotor_speed_rpm=rpm, feed_rate_kg_s=1.0, feed_mass_kg=0.02, horizon_s=0.2,
+                         hammer_count=hc, seed=seed, key="x", breakage_rate=eta, mean_power_W=p,
+                         specific_energy_kWh_t=p / 100, energy_J=p * 0.2))
+    rows = mean_rows(runs)
+    assert len(rows) == 3 and all("seed" not in r for r in rows)
+    r = next(r for r in rows if r["rotor_speed_rpm"] == 2840 and r["hammer_count"] == 4)
+    assert r["breakage_rate"] == pytest.approx(0.6) and r["n_seeds"] == 2
+    assert r["mean_power_W_sd"] == pytest.approx(math.sqrt(2) * 100.0)
+    r6 = next(r for r in rows if r["hammer_count"] == 6)
+    assert r6["n_seeds"] == 1 and r6["breakage_rate_sd"] == 0.0
+
+
+@pytest.mark.integration
+def test_sweep_through_the_fmu_resumes_and_matches_the_direct_run(fmu_path, tmp_path):
+    """A small sweep (2 speeds x 2 hammer counts, one seed, 20 ms) through the real FMU in
+    worker processes: CSV and plots; run again, nothing is executed; the direct run of the
+    mill's API gives the same outputs."""
+    import json
+    import subprocess
+    import sys
+    from tests.conftest import REPO, fmu_env
+    args = [sys.executable, "-m", "cosim.studies.mill_sweep", "--rpms", "2000,3500",
+            "--horizons", "0.02", "--param", "segment_pool=1", "--param", "hammer_count=4,6",
+            "--feed-mass", "0.003", "--fmu", str(fmu_path), "--workers", "2"]
+    out = tmp_path / "sweep"
+    for k in range(2):
+        r = subprocess.run(args + ["--out", str(out)], cwd=REPO, env=fmu_env(),
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        info = json.loads((out / "sweep.json").read_text())
+        assert info["runs"] == 4 and info["executed"] == (4 if k == 0 else 0)
+    rows = read_series(out / "runs.csv")
+    assert sorted(rows["rotor_speed_rpm"]) == [2000, 2000, 3500, 3500]
+    assert set(rows["hammer_count"]) == {4, 6}
+    assert all(rows["fed_segments"] == 1)
+    for f in ("sweep.png", "sweep_eta_time.png", "sweep.csv"):
+        assert (out / f).stat().st_size > 1000 or f.endswith(".csv")
+    direct = tmp_path / "direct"
+    r = subprocess.run(args[:-4] + ["--direct", "--workers", "1", "--rpms", "3500",
+                                    "--out", str(direct)], cwd=REPO, env=fmu_env(),
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    d = read_series(direct / "runs.csv")
+    for hc in (4, 6):
+        i = [k for k in range(4) if rows["rotor_speed_rpm"][k] == 3500 and rows["hammer_count"][k] == hc][0]
+        j = [k for k in range(2) if d["hammer_count"][k] == hc][0]
+        for name in ("breakage_rate", "energy_J", "mean_power_W", "fed_mass_kg", "intact_bond_fraction"):
+            assert d[name][j] == rows[name][i], name

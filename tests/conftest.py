@@ -1,4 +1,4 @@
-"""FMU tests: the FMU is built once per session in a subprocess (``python -m fmu.build``) and
+"""Shared test fixtures. FMU tests: the FMU is built once per session in a subprocess (``python -m fmu.build``) and
 every run happens in a fresh Python process, as an importer would load it (building and
 loading in one process would run the source tree, not the FMU).
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 FMU_CACHE = REPO / ".cache" / "fmu"
 
 
