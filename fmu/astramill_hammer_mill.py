@@ -166,6 +166,13 @@ def install_bundle(resources):
                 raise
     if str(dest) not in sys.path:
         sys.path.insert(0, str(dest))
+    # numba's cache of this package: its own folder, whatever the importer's environment says
+    # (an inherited NUMBA_CACHE_DIR / ASTRAMILL_NUMBA_CACHE_BASE of the repository's package,
+    # e.g. from a test process that imported it, let processes abort at exit with a corrupted
+    # heap in about a third of the runs: measured, cause not found)
+    if "model" not in sys.modules:
+        os.environ["ASTRAMILL_NUMBA_CACHE_BASE"] = str(dest / ".numba_cache")
+        os.environ.pop("NUMBA_CACHE_DIR", None)
     return dest, manifest
 
 

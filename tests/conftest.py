@@ -20,7 +20,8 @@ FMU_CACHE = REPO / ".cache" / "fmu"
 def fmu_env(**extra):
     env = dict(os.environ)
     env["ASTRAMILL_FMU_CACHE"] = str(FMU_CACHE)
-    env.pop("PYTHONPATH", None)
+    for k in ("PYTHONPATH", "NUMBA_CACHE_DIR", "ASTRAMILL_NUMBA_CACHE_BASE"):
+        env.pop(k, None)  # set by this process's own import of the model package
     env.update(extra)
     return env
 

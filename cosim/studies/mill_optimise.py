@@ -1,8 +1,14 @@
 """Optimisation of the hammer mill's speed and design on surrogates of noisy simulation runs.
 
-    python -m cosim.studies.mill_optimise --synthetic --out runs/mill_optimise
-        [--eta-required 0.6] [--power-limit 1200] [--at-time 0.2] [--noise 0.06]
-        [--problems speed,fastest,design,pareto]
+    python -m cosim.studies.mill_optimise --out runs/mill_optimise [--fmu FILE | --direct |
+        --synthetic] [--eta-required 0.6] [--power-limit 1200] [--at-time 0.2]
+        [--problems speed,fastest,design,pareto] [--param segment_pool=5] [--feed-mass KG]
+        [--seeds-fit 0,1] [--seeds-verify 100,101] [--n-initial 5] [--workers 2]
+
+By default every simulation run is the mill FMU in fmpy (``cosim.studies.mill_sweep.
+make_evaluator``: each (point, seed) is one run of ``--at-time`` seconds, kept in the sweep's
+run store under ``--out/runs``, so an interrupted or repeated optimisation reuses finished
+runs); ``--synthetic`` uses the analytic stand-in below.
 
 Each run of the mill (the FMU, 1-2 minutes) returns time series whose end values scatter
 from seed to seed and are not smooth in the factors, so the optimiser never sees the
@@ -20,15 +26,27 @@ simulation directly. The loop is:
 4. the optimum is run with fresh verification seeds ``seeds_verify``; surrogate and
    simulation agree when, for the objective and each constraint quantity,
    ``|simulation mean - prediction| <= 2 sd / sqrt(n_verify)``, the sd being the
-   verification runs' own sd floored by the pooled seed sd of the fit;
+   verification runs' own sd floored by the pooled seed sd of the fit (and by 0.5 % of
+   the prediction, so that a nearly deterministic simulation can agree at all);
 5. if they disagree and rounds remain, the verification runs join the data, points at the
-   optimum +- 10 % of each factor's range are run with the fit seeds, and 2-4 repeat.
+   optimum +- 10 % of each factor's range are run with the fit seeds, and 2-4 repeat, the
+   refit now weighting the runs near the last optimum (a global quadratic never becomes
+   exact near the optimum however many runs are added there; see ``_run_problem``).
+
+"Agree" says the surrogate is right at the point it chose, not that the point is the true
+optimum: on a flat objective the verification (2 seeds, 5-8 % scatter) cannot tell
+optima a few per cent apart. At an active constraint the simulation's mean falls on
+either side of the limit about equally often; ``constraint_backoff`` tightens the
+surrogate constraints by that many standard errors when the simulation must meet them.
 
 The single seam to the simulation is the callable ``evaluate(points, seeds) -> records``
 (see ``Study``); ``synthetic_evaluator`` is an analytic stand-in with the mill's physics
 shape, used by the tests and by ``--synthetic``. Infeasible requests raise ``Infeasible``
-(its ``details`` is the JSON-able result with ``status = "infeasible"``); the command line
-exits with status 3 when any problem is infeasible.
+(its ``details`` is the JSON-able result with ``status = "infeasible"``), declared when the
+surrogate has no feasible point, no run meets the constraints on its seed mean and the
+simulation confirms the surrogate at its best point under the power limit (or the rounds
+run out, which the message says); the command line exits with status 3 when any problem
+is infeasible.
 
 Outputs with ``out_dir``: ``<problem>.json`` (the result), ``<problem>_evaluations.csv``
 (every run: factors, seed, features, round, role fit|verify), ``<problem>.png`` and a
@@ -68,6 +86,10 @@ LABELS = {"eta": "breakage rate eta", "eta_horizon": "eta at the horizon",
           "time_to_reach_s": "time to reach the target (s)"}
 REFINE_FRACTION = 0.10              # refinement points: optimum +- 10 % of each range
 N_STARTS = 5                        # IPOPT starts spread over the box
+# Floor of the sd in the agreement test, relative to the prediction: a (nearly) deterministic
+# simulation would otherwise have to match the surrogate exactly. 0.5 % is far below the
+# mill's seed scatter (5-8 %), so with the real FMU the seed sd decides.
+AGREE_REL_SD_FLOOR = 0.005
 
 
 class Infeasible(RuntimeError):
@@ -396,9 +418,14 @@ def _pooled_sd(values, groups):
 
 
 def fit_surrogate(X, y, bounds: dict, name: str = "y", transform: str = "none",
-                  model: str = "quadratic") -> Surrogate:
+                  model: str = "quadratic", weights=None) -> Surrogate:
     """Least-squares response surface of y over the factors (the keys of ``bounds``, in
     order; X holds natural values, one column per factor, one row per run).
+
+    ``weights`` (one per run, > 0) makes it weighted least squares: the refinement rounds
+    weight the runs near the last optimum, so the surface is accurate where it is used
+    while the far runs still hold its shape; the residual sd is then the weighted one
+    with the effective number of runs (sum w)^2 / sum w^2.
 
     Non-finite y (and y <= 0 with the log transform) are left out, with a note. The full
     quadratic needs at least as many distinct points as terms and a full-rank model matrix
@@ -407,6 +434,8 @@ def fit_surrogate(X, y, bounds: dict, name: str = "y", transform: str = "none",
     """
     if transform not in ("none", "log"):
         raise ValueError(f"transform = {transform!r}: must be 'none' or 'log'")
+    if model not in ("quadratic", "linear", "constant"):
+        raise ValueError(f"model = {model!r}: must be 'quadratic', 'linear' or 'constant'")
     factors = list(bounds)
     lows = np.array([float(bounds[f][0]) for f in factors])
     highs = np.array([float(bounds[f][1]) for f in factors])
@@ -418,13 +447,16 @@ def fit_surrogate(X, y, bounds: dict, name: str = "y", transform: str = "none",
         raise ValueError(f"fit_surrogate({name}): X must be (n, {len(factors)}) for n = {y.size} "
                          f"values, got {X.shape}")
     notes = []
+    w = np.ones(y.size) if weights is None else np.asarray(weights, dtype=float).ravel()
+    if w.shape != y.shape or np.any(~(w > 0)):
+        raise ValueError(f"fit_surrogate({name}): weights must be {y.size} values > 0")
     ok = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
     if transform == "log":
         ok &= y > 0
     if (~ok).any():
         notes.append(f"{int((~ok).sum())} of {y.size} runs left out (no finite"
                      f"{' positive' if transform == 'log' else ''} {name})")
-    X, y = X[ok], y[ok]
+    X, y, w = X[ok], y[ok], w[ok]
     if y.size == 0:
         raise ValueError(f"fit_surrogate({name}): no finite values to fit")
     z = np.log(y) if transform == "log" else y
@@ -432,25 +464,23 @@ def fit_surrogate(X, y, bounds: dict, name: str = "y", transform: str = "none",
     groups = np.asarray(groups).ravel()
     d = len(factors)
     mid, half = (highs + lows) / 2, (highs - lows) / 2
-    chosen = None
-    for m in (model, "linear", "constant"):
-        if m == "quadratic" and model != "quadratic":
-            continue
-        if m == "linear" and model == "constant":
-            continue
+    order = ["quadratic", "linear", "constant"]
+    for m in order[order.index(model):]:
         terms = quadratic_terms(d, m)
         F_pts = _columns((pts - mid) / half, terms)
-        if len(pts) >= len(terms) and np.linalg.matrix_rank(F_pts) == len(terms):
-            chosen = (m, terms)
+        if m == "constant" or (len(pts) >= len(terms)
+                               and np.linalg.matrix_rank(F_pts) == len(terms)):
             break
-        if m != "constant":
-            notes.append(f"{len(pts)} distinct points cannot determine the {len(terms)}-term "
-                         f"{m} surface in {d} factor(s): fitted a lower order")
-    m, terms = chosen
+    if m != model:
+        n_want = len(quadratic_terms(d, model))
+        notes.append(f"{len(pts)} distinct points cannot determine the {n_want}-term {model} "
+                     f"surface in {d} factor(s): fitted {m} instead")
     F = _columns((X - mid) / half, terms)
-    coef, *_ = np.linalg.lstsq(F, z, rcond=None)
-    rss = float(np.sum((z - F @ coef) ** 2))
-    dof = y.size - len(terms)
+    sw = np.sqrt(w / w.max())
+    coef, *_ = np.linalg.lstsq(F * sw[:, None], z * sw, rcond=None)
+    n_eff = float(w.sum() ** 2 / np.sum(w ** 2))
+    rss = float(np.sum(w * (z - F @ coef) ** 2) / w.sum() * n_eff)
+    dof = n_eff - len(terms)
     return Surrogate(name=name, factors=factors, lows=lows, highs=highs, terms=terms, coef=coef,
                      transform=transform, model=m,
                      residual_sd=math.sqrt(rss / dof) if dof > 0 else float("nan"),
@@ -624,17 +654,21 @@ class Study:
         return pd.DataFrame([{**r["point"], **{c: r[c] for c in cols[len(self.factors):]}}
                              for r in self.rows], columns=cols)
 
-    def fit(self, features) -> dict:
-        """Surrogates of the features on all runs so far."""
+    def fit(self, features, centre=None, radius=None) -> dict:
+        """Surrogates of the features on all runs so far; with ``centre`` (a point) and
+        ``radius`` (coded units) the runs are weighted exp(-d^2 / (2 radius^2)), d the coded
+        distance to the centre (floored at 1e-6 so every run still counts a little)."""
         X = np.array([[float(r["point"][f]) for f in self.factors] for r in self.rows])
+        w = None
+        if centre is not None:
+            lo = np.array([self.bounds[f][0] for f in self.factors])
+            hi = np.array([self.bounds[f][1] for f in self.factors])
+            c = np.array([float(centre[f]) for f in self.factors])
+            d2 = np.sum(((X - c) / ((hi - lo) / 2)) ** 2, axis=1)
+            w = np.maximum(np.exp(-d2 / (2 * radius ** 2)), 1e-6)
         return {name: fit_surrogate(X, [r[name] for r in self.rows], self.bounds, name,
-                                    TRANSFORMS[name]) for name in features}
+                                    TRANSFORMS[name], weights=w) for name in features}
 
-    def point_means(self) -> pd.DataFrame:
-        """Seed mean and sd of each feature per distinct point."""
-        df = self.frame()
-        g = df.groupby(self.factors, sort=True)
-        return g[list(FEATURES)].agg(["mean", "std", "count"]).reset_index()
 
 
 # --------------------------------------------------------------------------- optimisation
@@ -661,8 +695,10 @@ def _nlp(surs, objective, sense, constraints, bounds, fixed, backoff=0.0, n_veri
     free = [f for f in factors if f not in fixed]
     lo = np.array([bounds[f][0] for f in free])
     hi = np.array([bounds[f][1] for f in free])
+    if not free:
+        raise ValueError("no free factor to optimise")
     opti = ca.Opti()
-    u = opti.variable(len(free)) if free else None
+    u = opti.variable(len(free))
 
     def natural(uv):
         vals, j = [], 0
@@ -674,8 +710,6 @@ def _nlp(surs, objective, sense, constraints, bounds, fixed, backoff=0.0, n_veri
                 j += 1
         return vals
 
-    if not free:
-        raise ValueError("no free factor to optimise")
     x = natural(u)
     sign = 1.0 if sense == "min" else -1.0
     centre = natural(np.zeros(len(free)))
@@ -755,6 +789,38 @@ def _solve_mixed(surs, objective, sense, constraints, bounds, backoff=0.0, n_ver
     return pt, best[1], (None if relaxed is None else relaxed[0])
 
 
+def _coded_distance(a, b, bounds):
+    return math.sqrt(sum(((float(a[f]) - float(b[f])) / ((hi - lo) / 2)) ** 2
+                         for f, (lo, hi) in bounds.items()))
+
+
+def _local_radius(study, centre, n_terms, r_min):
+    """Radius (coded) of the weights around ``centre``: the smallest >= r_min whose
+    neighbourhood holds the equivalent of n_terms + 2 distinct points (sum of their
+    weights), so the local quadratic stays determined by nearby runs; at most 3 (about
+    unweighted)."""
+    pts = {study._key(r["point"]): r["point"] for r in study.rows}.values()
+    d2 = np.array([_coded_distance(p, centre, study.bounds) ** 2 for p in pts])
+    rho = r_min
+    while rho < 3 and np.sum(np.exp(-d2 / (2 * rho ** 2))) < n_terms + 2:
+        rho *= 1.2
+    return min(rho, 3.0)
+
+
+def _trust_box(centre, radius, bounds):
+    """The search box of a weighted refit: the centre +- 2 radius (coded), within the
+    bounds; integer factors widened to whole numbers and to at least +- 1."""
+    box = {}
+    for f, (lo, hi) in bounds.items():
+        half = 2 * radius * (hi - lo) / 2
+        a, b = max(lo, centre[f] - half), min(hi, centre[f] + half)
+        if f in INTEGER_FACTORS:
+            a = max(lo, min(math.floor(a), centre[f] - 1))
+            b = min(hi, max(math.ceil(b), centre[f] + 1))
+        box[f] = (float(a), float(b))
+    return box
+
+
 def _refinement_points(opt, bounds, fraction=REFINE_FRACTION):
     """The optimum +- fraction of each factor's range, one factor at a time, clipped to the
     bounds (integer factors moved by at least one)."""
@@ -810,7 +876,7 @@ def _verify_stats(rows, feature, sur, point, n_verify):
     finite = vals[np.isfinite(vals)]
     mean = float(np.mean(finite)) if finite.size else float("nan")
     sd = float(np.std(finite, ddof=1)) if finite.size >= 2 else float("nan")
-    sd_used = np.nanmax([sd, pooled]) if np.isfinite([sd, pooled]).any() else float("nan")
+    sd_used = np.nanmax([sd, pooled, AGREE_REL_SD_FLOOR * abs(pred)])
     se = sd_used / math.sqrt(max(n_verify, 1))
     agree = bool(finite.size == vals.size and np.isfinite(se)
                  and abs(mean - pred) <= 2 * se)
@@ -847,7 +913,7 @@ class _Spec:
     at_time_s: float
 
 
-def _infeasibility(study, surs, spec, bounds, n_verify):
+def _infeasibility(study, surs, spec, bounds):
     """Best achievable breakage under the power limit, by the surrogate and in the data;
     and the best data point (seed means) that meets both constraints, if any."""
     eta_f = spec.eta_feature
@@ -871,7 +937,8 @@ def _infeasibility(study, surs, spec, bounds, n_verify):
         col = spec.objective
         obj = study.frame().groupby(study.factors)[col].mean().reset_index()
         obj = obj.merge(feas[study.factors], on=study.factors)
-        i = obj[col].idxmin()
+        obj = obj[np.isfinite(obj[col])] if np.isfinite(obj[col]).any() else obj
+        i = obj[col].idxmin() if np.isfinite(obj[col]).any() else obj.index[0]
         data_feasible = {f: obj.loc[i, f].item() for f in study.factors}
     min_power = None if power_ok is None else {"point": power_ok[0], "mean_power_W": power_ok[1]}
     return best_s, best_d, data_feasible, min_power
@@ -901,100 +968,194 @@ def _infeasible_message(spec, bounds, best_s, best_d, min_power, horizon_s):
     return msg
 
 
+def _verify_point(study, surs, spec, point, quantities, constraints, seeds_verify, r):
+    """Run ``point`` with the verification seeds and compare with the surrogates: the
+    round record's prediction, verification statistics, agreement and constraint checks."""
+    vrows = study.run([point], seeds_verify, "verify", r)
+    fresh = all(row["role"] == "verify" and row["round"] == r for row in vrows)
+    stats = {f: _verify_stats(vrows, f, surs[f], point, len(seeds_verify)) for f in quantities}
+    checks = _constraint_checks(stats, constraints)
+    agreed = all(s["agree"] for s in stats.values())
+    return {"prediction": {f: s["prediction"] for f, s in stats.items()},
+            "verification": {f: {k: s[k] for k in ("mean", "sd", "se", "n", "n_finite",
+                                                   "pooled_seed_sd", "difference", "agree")}
+                             for f, s in stats.items()},
+            "agreed": agreed, "fresh_verification": fresh, "constraints_in_simulation": checks,
+            "constraints_hold": all(c["holds"] for c in checks.values()),
+            "constraints_hold_conservative": all(c["holds_conservative"] for c in checks.values())}
+
+
 def _run_problem(study, spec, bounds, seeds_fit, seeds_verify, max_rounds, backoff, out_dir,
                  settings, initial_points):
     """The fit - solve - verify - refine loop shared by the speed, fastest and design
-    problems; returns the result dict (raises Infeasible)."""
+    problems; returns the result dict or raises ``Infeasible``.
+
+    Round 1 fits every run unweighted and searches the whole box. After a disagreement the
+    next round fits with the runs weighted around the last optimum (radius 0.5 in coded
+    units, halved each further disagreement down to 0.15) and searches that neighbourhood
+    (+- 2 radii), falling back to the unweighted fit over the whole box when it has no
+    feasible point: a global quadratic cannot become exact near the optimum however many
+    runs are added there, a locally weighted one can.
+
+    When the surrogate has no feasible point, the best it can do under the power limit (the
+    highest eta, or the lowest power if even that limit cannot be met) is run with the
+    verification seeds. The request is declared infeasible only when the simulation
+    confirms it there (agreement, and no run so far meets both constraints on its seed
+    mean); otherwise that point or the run that met the constraints is refined like an
+    optimum.
+    """
     study.run(initial_points, seeds_fit, "fit", 1)
     rounds, notes = [], []
     result = None
-    surs = None
+    centre = radius = None           # the weighted refit after a disagreement
+    n_verify = len(seeds_verify)
     for r in range(1, max_rounds + 1):
+        n_pts = 0
+        rnotes = []                      # this round's fit notes
         if spec.objective == "time_to_reach_s":
             reach = [row for row in study.rows if np.isfinite(row["time_to_reach_s"])]
             n_never = len(study.rows) - len(reach)
             if n_never:
-                notes.append(f"round {r}: {n_never} of {len(study.rows)} runs never reached "
+                rnotes.append(f"{n_never} of {len(study.rows)} runs never reached "
                              f"eta >= {spec.eta_required:g} within the horizon "
                              f"{study.horizon_s:g} s: the time surrogate is fitted on the runs "
-                             f"that did, and the predicted eta at the horizon must reach the target")
+                             f"that did, and the predicted eta at the horizon must reach the "
+                             f"target")
             n_pts = len({study._key(row["point"]) for row in reach})
-        surs = study.fit([f for f in spec.features
-                          if f != "time_to_reach_s" or n_pts >= 2])
-        for s in surs.values():
-            notes.extend(f"round {r}, {s.name}: {n}" for n in s.notes)
+        feats = [f for f in spec.features if f != "time_to_reach_s" or n_pts >= 2]
+        surs_all = study.fit(feats)
+        surs, fit_text = surs_all, "all runs, unweighted; search over the bounds"
         sol = None
-        if spec.objective in surs:
+        if centre is not None and spec.objective in surs_all:
+            c = centre
+            n_terms = len(quadratic_terms(len(bounds)))
+            for _ in range(8):          # moving least squares: re-centre on the candidate
+                rho = _local_radius(study, c, n_terms, radius)
+                surs_c = study.fit(feats, c, rho)
+                box = _trust_box(c, rho, bounds)
+                sol_c = _solve_mixed(surs_c, spec.objective, spec.sense, spec.constraints, box,
+                                     backoff, n_verify)
+                if sol_c is None:
+                    break
+                sol, surs = sol_c, surs_c
+                fit_text = (f"runs weighted around {_fmt_point(c)} (radius {rho:.3g} coded); "
+                            "search over " + ", ".join(f"{f} [{lo:g}, {hi:g}]"
+                                                       for f, (lo, hi) in box.items()))
+                moved = _coded_distance(sol_c[0], c, bounds)
+                c = sol_c[0]
+                if moved < 0.01:
+                    break
+        if sol is None and spec.objective in surs_all:
+            if centre is not None:
+                fit_text = "all runs, unweighted (no feasible point near the last optimum)"
+            surs = surs_all
             sol = _solve_mixed(surs, spec.objective, spec.sense, spec.constraints, bounds,
-                               backoff, len(seeds_verify))
-        if sol is None:
-            best_s, best_d, data_feas, min_power = _infeasibility(study, surs, spec, bounds,
-                                                                  len(seeds_verify))
-            if data_feas is not None and r < max_rounds:
-                rounds.append({"round": r, "status": "surrogate infeasible but a run met the "
-                               "constraints: refining around it", "optimum": data_feas,
-                               "n_evaluations": study.n_evaluations})
-                study.run(_refinement_points(data_feas, bounds) + [data_feas], seeds_fit,
-                          "fit", r + 1)
+                               backoff, n_verify)
+        rnotes.extend(f"{s.name}: {n}" for s in surs.values() for n in s.notes)
+
+        if sol is None:                      # infeasible by the surrogate: check it
+            surs = surs_all
+            best_s, best_d, data_feas, min_power = _infeasibility(study, surs, spec, bounds)
+            probe = None
+            if best_s is not None:
+                probe = best_s["point"]
+            elif min_power is not None:
+                probe = min_power["point"]
+            rd = {"round": r, "surrogate_fit": fit_text, "relaxed_optimum": None,
+                  "notes": rnotes}
+            confirmed = False
+            if data_feas is None and probe is not None:
+                probe = {f: _round_factor(f, v) for f, v in probe.items()}
+                quantities = [spec.eta_feature, "mean_power_W"]
+                rd.update(optimum=probe, **_verify_point(study, surs, spec, probe, quantities,
+                                                         spec.constraints, seeds_verify, r))
+                confirmed = rd["agreed"]
+                if rd["constraints_hold"]:
+                    data_feas, confirmed = probe, False
+                rd["status"] = ("infeasible by the surrogate, confirmed by the simulation at "
+                                "its best point" if confirmed else
+                                "infeasible by the surrogate, not confirmed: refining")
+            elif data_feas is not None:
+                rd.update(optimum=data_feas, status="infeasible by the surrogate, but a run met "
+                          "the constraints: refining around it")
+            rd["n_evaluations"] = study.n_evaluations
+            rounds.append(rd)
+            target = data_feas if data_feas is not None else probe
+            if not confirmed and target is not None and r < max_rounds:
+                study.run(_refinement_points(target, bounds), seeds_fit, "fit", r + 1)
+                centre = target
+                radius = 0.5 if radius is None else max(radius * 0.7, 0.15)
                 continue
+            best_s, best_d, data_feas, min_power = _infeasibility(study, surs, spec, bounds)
             msg = _infeasible_message(spec, bounds, best_s, best_d, min_power, study.horizon_s)
+            if "verification" in rd:
+                power_case = best_s is None
+                v = rd["verification"]["mean_power_W" if power_case else spec.eta_feature]
+                sd = v["sd"] if v["sd"] is not None and math.isfinite(v["sd"]) else 0.0
+                what = (f"a mean power of {v['mean']:.0f} +- {sd:.0f} W" if power_case
+                        else f"eta = {v['mean']:.3f} +- {sd:.3f}")
+                msg += (f"; the simulation at {_fmt_point(rd['optimum'])} gives {what} "
+                        f"({'agrees' if v['agree'] else 'does not agree'} with the surrogate)")
             if data_feas is not None:
-                msg += (f" (a run at {_fmt_point(data_feas)} met the constraints on its seed "
-                        f"mean, but the surrogate still finds no feasible point after "
-                        f"{max_rounds} rounds)")
-            details = {"problem": spec.problem, "status": "infeasible", "message": msg,
-                       "settings": settings, "best_surrogate": best_s, "best_data": best_d,
-                       "data_feasible_point": data_feas, "rounds": rounds, "notes": notes,
-                       "n_evaluations": study.n_evaluations,
-                       "surrogates": {k: s.to_dict() for k, s in surs.items()}}
-            details = _jsonable(details)
+                msg += (f" (but a run at {_fmt_point(data_feas)} met the constraints on its "
+                        f"seed mean: the surrogate found no feasible point in {max_rounds} rounds)")
+            elif not confirmed:
+                msg += f" (not confirmed by the simulation within {max_rounds} rounds)"
+            details = _jsonable({
+                "problem": spec.problem, "status": "infeasible", "message": msg,
+                "settings": settings, "best_surrogate": best_s, "best_data": best_d,
+                "min_power": min_power, "data_feasible_point": data_feas,
+                "confirmed_by_simulation": confirmed, "rounds": rounds,
+                "n_rounds": len(rounds), "notes": notes + rnotes,
+                "n_evaluations": study.n_evaluations, "n_evaluate_calls": study.n_calls,
+                "surrogates": {k: s.to_dict() for k, s in surs.items()}})
             if out_dir is not None:
-                _write_outputs(study, spec, details, surs, None, out_dir)
+                details["files"] = _write_outputs(study, spec, details, surs, None, out_dir)
             raise Infeasible(details)
+
         point, value, relaxed = sol
         point = {f: _round_factor(f, v) for f, v in point.items()}
-        vrows = study.run([point], seeds_verify, "verify", r)
-        fresh = all(row["role"] == "verify" and row["round"] == r for row in vrows)
-        stats = {f: _verify_stats(vrows, f, surs[f], point, len(seeds_verify))
-                 for f in [spec.objective] + [c[0] for c in spec.constraints]}
-        checks = _constraint_checks(stats, spec.constraints)
-        agreed = all(s["agree"] for s in stats.values())
-        rd = {"round": r, "status": "agree" if agreed else "disagree", "optimum": point,
-              "relaxed_optimum": relaxed,
-              "prediction": {f: s["prediction"] for f, s in stats.items()},
-              "verification": {f: {k: s[k] for k in ("mean", "sd", "se", "n", "n_finite",
-                                                     "pooled_seed_sd", "difference", "agree")}
-                               for f, s in stats.items()},
-              "agreed": agreed, "fresh_verification": fresh, "constraints_in_simulation": checks,
-              "constraints_hold": all(c["holds"] for c in checks.values()),
-              "constraints_hold_conservative": all(c["holds_conservative"] for c in checks.values()),
+        quantities = [spec.objective] + [c[0] for c in spec.constraints]
+        rd = {"round": r, "optimum": point, "relaxed_optimum": relaxed,
+              **_verify_point(study, surs, spec, point, quantities, spec.constraints,
+                              seeds_verify, r),
               "surrogate_models": {k: s.model for k, s in surs.items()},
-              "n_evaluations": study.n_evaluations}
+              "surrogate_fit": fit_text, "notes": rnotes, "n_evaluations": study.n_evaluations}
+        rd["status"] = "agree" if rd["agreed"] else "disagree"
         rounds.append(rd)
-        result = rd
-        if agreed:
+        result = (rd, surs)
+        if rd["agreed"]:
             break
         if r < max_rounds:
+            n_before = study.n_evaluations
             study.run(_refinement_points(point, bounds), seeds_fit, "fit", r + 1)
-    if result is None:   # every round ended in refinement without a solution: cannot happen
-        raise RuntimeError("no round produced a solution")
-    status = "verified" if result["agreed"] else "unverified"
-    msg = (f"{spec.problem}: {_fmt_point(result['optimum'])}; "
-           f"{'surrogate and simulation agree' if result['agreed'] else 'surrogate and simulation still disagree after ' + str(max_rounds) + ' rounds'}"
-           f"; constraints {'hold' if result['constraints_hold'] else 'do NOT hold'} in the "
-           f"simulation (seed mean){'' if result['constraints_hold_conservative'] else ', not with a 2-standard-error margin'}"
-           f"; {study.n_evaluations} simulation runs")
-    out = {"problem": spec.problem, "status": status, "message": msg, "settings": settings,
-           "optimum": result["optimum"], "prediction": result["prediction"],
-           "verification": result["verification"], "agreed": result["agreed"],
-           "constraints_hold": result["constraints_hold"],
-           "constraints_hold_conservative": result["constraints_hold_conservative"],
-           "rounds": rounds, "n_rounds": len(rounds), "n_evaluations": study.n_evaluations,
-           "n_evaluate_calls": study.n_calls, "notes": notes,
-           "surrogates": {k: s.to_dict() for k, s in surs.items()}}
-    out = _jsonable(out)
+            if not rd["fresh_verification"] and study.n_evaluations == n_before:
+                notes.append(f"round {r}: the optimum and its refinement points were all run "
+                             "before: no new information, stopped")
+                break
+            centre = point
+            radius = 0.5 if radius is None else max(radius * 0.7, 0.15)
+    if result is None:
+        raise RuntimeError(f"{spec.problem}: no round produced a solution")
+    rd, surs = result
+    status = "verified" if rd["agreed"] else "unverified"
+    agree_text = ("surrogate and simulation agree" if rd["agreed"] else
+                  f"surrogate and simulation still disagree after {len(rounds)} rounds")
+    margin = "" if rd["constraints_hold_conservative"] else ", not with a 2-standard-error margin"
+    msg = (f"{spec.problem}: {_fmt_point(rd['optimum'])}; {agree_text}; constraints "
+           f"{'hold' if rd['constraints_hold'] else 'do NOT hold'} in the simulation (seed "
+           f"mean){margin}; {study.n_evaluations} simulation runs")
+    out = _jsonable({
+        "problem": spec.problem, "status": status, "message": msg, "settings": settings,
+        "optimum": rd["optimum"], "relaxed_optimum": rd["relaxed_optimum"],
+        "prediction": rd["prediction"], "verification": rd["verification"],
+        "agreed": rd["agreed"], "constraints_hold": rd["constraints_hold"],
+        "constraints_hold_conservative": rd["constraints_hold_conservative"],
+        "rounds": rounds, "n_rounds": len(rounds), "n_evaluations": study.n_evaluations,
+        "n_evaluate_calls": study.n_calls, "notes": notes + rd["notes"],
+        "surrogates": {k: s.to_dict() for k, s in surs.items()}})
     if out_dir is not None:
-        out["files"] = _write_outputs(study, spec, out, surs, result["optimum"], out_dir)
+        out["files"] = _write_outputs(study, spec, out, surs, rd["optimum"], out_dir)
     return out
 
 
@@ -1255,6 +1416,9 @@ def _plot_speed(study, spec, surs, optimum, path):
         for cf, op, lim in spec.constraints:
             if cf == f:
                 ax.axhline(lim, color="tab:orange", ls="--", lw=1, label=f"limit {op} {lim:g}")
+        if f == "time_to_reach_s" and np.isfinite(study.horizon_s):
+            ax.axhline(study.horizon_s, color="gray", ls=":", lw=1,
+                       label=f"horizon {study.horizon_s:g} s (no runs beyond)")
         if optimum is not None:
             ax.axvline(optimum["rotor_speed_rpm"], color="tab:green", lw=1,
                        label=f"optimum {optimum['rotor_speed_rpm']:.0f} r/min")
@@ -1321,6 +1485,10 @@ def _plot_pareto(df, study, surs, power_limit_W, path):
         ax.errorbar(v["sim_eta_mean"], v["sim_specific_energy_kWh_t_mean"],
                     xerr=v["sim_eta_sd"].fillna(0), yerr=v["sim_specific_energy_kWh_t_sd"].fillna(0),
                     fmt="s", color="tab:red", capsize=3, label="verified in the simulation (mean +- sd)")
+    for _, r in v.iterrows():
+        ax.plot([r["pred_eta"], r["sim_eta_mean"]],
+                [r["pred_specific_energy_kWh_t"], r["sim_specific_energy_kWh_t_mean"]],
+                color="tab:red", lw=0.6, alpha=0.6)
     for _, r in ok.iterrows():
         ax.annotate(f"{r['rotor_speed_rpm']:.0f}", (r["pred_eta"], r["pred_specific_energy_kWh_t"]),
                     fontsize=6, xytext=(3, -8), textcoords="offset points")
@@ -1379,7 +1547,7 @@ def _problem_markdown(spec, result) -> str:
                      f"{'yes' if rd['constraints_hold'] else 'no'} / "
                      f"{'yes' if rd['constraints_hold_conservative'] else 'no'} |")
     if result.get("notes"):
-        lines += ["", "Notes: " + "; ".join(dict.fromkeys(result["notes"]))]
+        lines += ["", "Notes (last round): " + "; ".join(dict.fromkeys(result["notes"]))]
     return "\n".join(lines)
 
 
@@ -1417,32 +1585,56 @@ def main(argv=None, evaluate=None) -> int:
     ap.add_argument("--rpm-min", type=float, default=1500.0)
     ap.add_argument("--rpm-max", type=float, default=3600.0)
     ap.add_argument("--max-rounds", type=int, default=3)
+    ap.add_argument("--backoff", type=float, default=0.0,
+                    help="tighten the surrogate constraints by this many standard errors")
     ap.add_argument("--noise", type=float, default=0.06, help="synthetic mill: relative scatter")
+    ap.add_argument("--fmu", default=None, help="the mill FMU (default build/AstragalusHammerMill"
+                                                ".fmu, built when missing)")
+    ap.add_argument("--direct", action="store_true",
+                    help="run the mill's own API (the FMU's code path) instead of the FMU")
+    ap.add_argument("--param", action="append",
+                    help="NAME=VALUE a fixed FMU parameter for every run (e.g. segment_pool=2)")
+    ap.add_argument("--feed-mass", type=float, default=None,
+                    help="kg fed per run at 1 kg/s from t = 0 (default: the study's 5 segments)")
+    ap.add_argument("--seeds-fit", default="0,1")
+    ap.add_argument("--seeds-verify", default="100,101")
+    ap.add_argument("--n-initial", type=int, default=5, help="speeds of the initial design")
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--scheduler", default=None, help="dask.distributed scheduler address")
     a = ap.parse_args(argv)
     probs = [p.strip() for p in a.problems.split(",") if p.strip()]
     bad = [p for p in probs if p not in PROBLEMS]
     if bad:
         ap.error(f"--problems: unknown {bad}; choose from {', '.join(PROBLEMS)}")
     if evaluate is None:
-        if not a.synthetic:
-            ap.error("no evaluator: pass --synthetic (the FMU evaluator is not wired in yet)")
-        evaluate = synthetic_evaluator(noise=a.noise)
+        if a.synthetic:
+            evaluate = synthetic_evaluator(noise=a.noise)
+        else:  # the FMU (or its code path), every run kept in the store under --out/runs
+            from cosim.studies import mill_sweep
+            fixed = {k: v[0] for k, v in mill_sweep._param_arg(a.param).items()}
+            kw = {} if a.feed_mass is None else dict(feed_mass_kg=a.feed_mass)
+            evaluate = mill_sweep.make_evaluator(a.out, a.at_time, fmu=a.fmu, parameters=fixed,
+                                                 direct=a.direct, workers=a.workers,
+                                                 scheduler=a.scheduler, **kw)
+    seeds = dict(seeds_fit=tuple(int(x) for x in a.seeds_fit.split(",")),
+                 seeds_verify=tuple(int(x) for x in a.seeds_verify.split(",")))
     common = dict(at_time_s=a.at_time, eta_required=a.eta_required, power_limit_W=a.power_limit,
-                  max_rounds=a.max_rounds, out_dir=a.out)
+                  max_rounds=a.max_rounds, out_dir=a.out, constraint_backoff=a.backoff, **seeds)
     rb = (a.rpm_min, a.rpm_max)
     status = 0
     total = 0
     for p in probs:
         try:
             if p == "speed":
-                r = optimise_speed(evaluate, rb, **common)
+                r = optimise_speed(evaluate, rb, n_initial=a.n_initial, **common)
             elif p == "fastest":
-                r = fastest_speed(evaluate, rb, **common)
+                r = fastest_speed(evaluate, rb, n_initial=a.n_initial, **common)
             elif p == "design":
                 r = optimise_design(evaluate, dict(DEFAULT_DESIGN_BOUNDS, rotor_speed_rpm=rb),
                                     **common)
             else:
-                df = pareto_front(evaluate, rb, a.at_time, a.power_limit, out_dir=a.out)
+                df = pareto_front(evaluate, rb, a.at_time, a.power_limit, out_dir=a.out,
+                                  n_initial=a.n_initial, **seeds)
                 r = df.attrs["result"]
                 r["message"] = (f"pareto_front: {int((df['status'] == 'optimal').sum())} levels, "
                                 f"{int(df['verified'].sum())} verified; {r['n_evaluations']} runs")

@@ -310,6 +310,56 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
     return runs, rows
 
 
+def make_evaluator(out_dir, horizon_s, fmu=None, parameters=None, feed_rate_kg_s=1.0,
+                   feed_mass_kg=BATCH_SEGMENTS * SEGMENT_MASS_KG, step_s=1e-3, direct=False,
+                   workers=None, scheduler=None, progress=True):
+    """``evaluate(points, seeds) -> records`` for the optimisation studies
+    (``cosim.studies.mill_optimise``): each point is {"rotor_speed_rpm": ..., and any FMU
+    parameter, e.g. "hammer_count", "tip_clearance_m"}; every (point, seed) is one FMU run
+    of ``horizon_s`` through the sweep's store in ``out_dir`` (so repeated or interrupted
+    optimisations reuse finished runs). A record: {"point", "seed", "time_s",
+    "breakage_rate", "energy_J", "powder_mass_kg", "shaft_power_W", "fed_mass_kg", "key"}.
+    ``evaluate.count`` counts the (point, seed) runs asked for, ``evaluate.executed`` those
+    actually run."""
+    from cosim.calibration.executor import RunStore, make_executor
+    out = Path(out_dir)
+    store = RunStore(out)
+    if not direct:
+        fmu = Path(fmu or FMU_DEFAULT)
+        if not fmu.exists() and fmu.resolve() == FMU_DEFAULT.resolve():
+            from fmu.build import build
+            build(FMU_DEFAULT.parent)
+
+    def evaluate(points, seeds):
+        todo = [(dict(p), int(sd)) for p in points for sd in seeds]
+        items = []
+        for p, sd in todo:
+            pp = {k: v for k, v in p.items() if k != "rotor_speed_rpm"}
+            if "hammer_count" in pp:
+                pp["hammer_count"] = int(round(pp["hammer_count"]))
+            params = dict(parameters or {}, **pp)
+            items.append(run_inputs(p["rotor_speed_rpm"], sd, horizon_s, feed_rate_kg_s,
+                                    feed_mass_kg, params, step_s, fmu, direct))
+        with make_executor(workers=workers or min(2, len(items)), scheduler=scheduler, threads=1,
+                           progress=progress) as ex:
+            recs = ex.run(items, store, desc="mill runs")
+            evaluate.executed += ex.executed
+        evaluate.count += len(todo)
+        out_recs = []
+        for (p, sd), rec in zip(todo, recs):
+            if rec["status"] != "ok":
+                raise RuntimeError(f"run {p}, seed {sd} failed: {rec['error']}")
+            c = store.load_curve(rec["key"])
+            out_recs.append(dict(point=p, seed=sd, key=rec["key"],
+                                 **{k: c[k] for k in ("time_s", "breakage_rate", "energy_J",
+                                                      "powder_mass_kg", "shaft_power_W",
+                                                      "fed_mass_kg")}))
+        return out_recs
+    evaluate.count = 0
+    evaluate.executed = 0
+    return evaluate
+
+
 CONDITION_KEYS = ("rotor_speed_rpm", "feed_rate_kg_s", "feed_mass_kg", "horizon_s")
 SPREAD_KEYS = ("breakage_rate", "mean_power_W", "specific_energy_kWh_t")
 

@@ -878,15 +878,17 @@ class HammerMill:
         return members.size
 
     def advance(self, until_s, bar=None):
-        """Run to ``until_s`` (s), handling the rotor speed, the screen and the feed."""
+        """Run to ``until_s`` (s), handling the rotor speed, the screen and the feed: whole
+        time steps, ending at the step nearest to ``until_s``."""
         sim = self.sim
         s = self.settings
         v_tip = max(self.parts.rotor_max_radius_m * self.rpm_max * 2 * math.pi / 60, 1.0)
         chunk = max(1, int(s.screen_capture_ratio * self.r_el / (1.5 * v_tip * self.dt)))
         chunk = min(chunk, 1000)
         while sim.time_s < until_s - 0.5 * self.dt:
-            k = min(chunk, int(math.ceil((until_s - sim.time_s) / self.dt - 1e-9)))
-            k = max(k, 1)
+            # whole steps to the step nearest to until_s (at most dt/2 off; the loop's
+            # condition makes it at least one)
+            k = max(1, min(chunk, int(round((until_s - sim.time_s) / self.dt))))
             t_mid = sim.time_s + 0.5 * k * self.dt
             self.omega = self.rpm(t_mid) * 2 * math.pi / 60
             sim.set_wall_motion(self.rotor_name, angular_velocity_rad_s=self.omega * self.axis)
@@ -975,13 +977,18 @@ class HammerMill:
     def observe(self):
         """The outputs now, as a ``record`` row (appended to ``rows``), with means over the
         interval since the previous ``observe`` (or the start): ``power_W``, ``torque_Nm`` and
-        ``powder_flow_kg_s`` (powder discharged through the screen per second)."""
+        ``powder_flow_kg_s`` (powder discharged through the screen per second). With no DEM
+        step since the previous call, that call's row again."""
         t0, e0, d0 = getattr(self, "_obs_prev", (0.0, 0.0, 0.0))
+        last = getattr(self, "_obs_row", None)
+        if last is not None and self.sim.time_s <= t0:  # no DEM step since: nothing new
+            return dict(last)
         row, _ = self.record(t0, e0)
         dtau = row["time_s"] - t0
         row["powder_flow_kg_s"] = (row["discharged_mass_kg"] - d0) / dtau if dtau > 0 else 0.0
         row["feed_rate_kg_s"] = self.feed_rate_kg_s if self.feed_rate_kg_s is not None else math.nan
         self._obs_prev = (row["time_s"], self.energy_J, row["discharged_mass_kg"])
+        self._obs_row = dict(row)
         return row
 
     def step_to(self, t_s):

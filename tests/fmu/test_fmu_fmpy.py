@@ -110,3 +110,28 @@ def test_two_instances_stepped_alternately_match_separate_runs(fmu_path, tmp_pat
     assert runs["both"]["b"] == runs["b"]["b"]
     assert runs["a"]["a"] != runs["b"]["b"]  # the two configurations do differ
     assert runs["b"]["b"][-1]["energy_J"] > 0
+
+
+def test_any_communication_step_size(fmu_path, tmp_path):
+    """Steps that are not whole numbers of DEM steps, long and short, and one shorter than
+    half a DEM step: the DEM's clock stays within half a DEM step of the FMU's, without
+    drift; the sub-step step runs nothing and keeps the outputs."""
+    code = f"""
+    import json
+    from cosim.fmu_driver import FmpyInstance
+    inst = FmpyInstance({str(fmu_path)!r}, "m", {{"segment_pool": 1}})
+    inst.set({{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}})
+    out = []
+    for h in [0.5e-3, 1.7e-3, 0.3e-3, 2.5e-3, 1e-7, 1.3e-3, 0.77e-3]:
+        inst.step(h)
+        out.append(dict(t=inst.t, **inst.get()))
+    inst.free()
+    print(json.dumps(dict(rows=out)))
+    """
+    res, _ = run_script(code, tmp_path)
+    out = res["rows"]
+    for r in out:
+        assert abs(r["dem_time_s"] - r["t"]) < 2.5e-7, r
+    assert out[4]["dem_time_s"] == out[3]["dem_time_s"]  # 0.1 us: no DEM step
+    assert out[4]["energy_J"] == out[3]["energy_J"] and out[4]["fed_mass_kg"] == out[3]["fed_mass_kg"]
+    assert out[-1]["fed_mass_kg"] > 0
