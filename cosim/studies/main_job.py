@@ -3,7 +3,11 @@
 1. A virtual uniaxial compression test of the 14 x 37.5 mm root segment at the paper's
    resolution with the default root model (the calibrated one once the campaign has
    written it), compared with the measured F_R = 1451.8 N, L = 4.43 mm.
-2. If the hammer-mill scenario is available, a short batch mill run with that root.
+2. A short batch mill run with that root (time series, plots, VTK).
+3. The mill as an FMU (built when missing) and two studies through it, on a small
+   configuration (one segment, 40 ms per run): a rotor-speed sweep and the casadi
+   optimisation of the speed (least specific energy for a breakage rate under a power
+   limit), verified in the FMU with fresh seeds.
 
 Everything lands under --out (default runs/main): CSV, JSON, PNG, VTK.
 """
@@ -16,10 +20,55 @@ from pathlib import Path
 from cosim.studies.compression import MEASURED, plot_curve
 
 
+# the FMU studies' small configuration: one segment fed at 1 kg/s, 40 ms per run
+FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.04, feed_mass_kg=0.005,
+                parameters={"segment_pool": 1}, eta_required=0.3, power_limit_W=400.0)
+
+
+def fmu_studies(out):
+    """Step 3: build the FMU if needed, a speed sweep through it and the speed optimisation
+    (both in ``out``, sharing one run store)."""
+    from cosim.studies import mill_sweep, mill_optimise
+    d = FMU_DEMO
+    t = time.time()
+    print("3/3 the mill as an FMU: build, a rotor-speed sweep through it and the casadi speed "
+          "optimisation (one segment, 40 ms per run; the first use compiles the FMU's kernels, "
+          "about 80 s) ...")
+    if not mill_sweep.FMU_DEFAULT.exists():
+        from fmu.build import build
+        build(mill_sweep.FMU_DEFAULT.parent)
+    runs, rows = mill_sweep.sweep(out, d["rpms"], horizons=(d["horizon_s"],), seeds=(0,),
+                                  params={k: [v] for k, v in d["parameters"].items()},
+                                  feed_mass_kg=d["feed_mass_kg"])
+    for r in sorted(rows, key=lambda r: r["rotor_speed_rpm"]):
+        print(f"   sweep {r['rotor_speed_rpm']:.0f} r/min: eta {r['breakage_rate']:.3f} at "
+              f"{d['horizon_s']:g} s, mean power {r['mean_power_W']:.0f} W, "
+              f"{r['specific_energy_kWh_t']:.2f} kWh/t")
+    ev = mill_sweep.make_evaluator(out, d["horizon_s"], parameters=d["parameters"],
+                                   feed_mass_kg=d["feed_mass_kg"])
+    res = {}
+    try:
+        r = mill_optimise.optimise_speed(
+            ev, rpm_bounds=(min(d["rpms"]), max(d["rpms"])), at_time_s=d["horizon_s"],
+            eta_required=d["eta_required"], power_limit_W=d["power_limit_W"],
+            n_initial=len(d["rpms"]), max_rounds=2, out_dir=out)
+        print(f"   {r['message']}")
+        res = dict(optimum=r["optimum"], status=r["status"], agreed=r["agreed"],
+                   constraints_hold=r["constraints_hold"], n_evaluations=r["n_evaluations"])
+    except mill_optimise.Infeasible as e:
+        print(f"   speed optimisation: infeasible: {e}")
+        res = dict(status="infeasible", message=str(e))
+    print(f"   {ev.count} FMU runs asked for by the optimisation, {ev.executed} run (the rest "
+          f"from the sweep's store); {time.time() - t:.0f} s; sweep.csv, sweep.png, "
+          f"optimise_speed.* and report.md in {out}")
+    return dict(sweep=rows, optimise_speed=res)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.main_job")
     ap.add_argument("--out", default="runs/main")
     ap.add_argument("--skip-mill", action="store_true")
+    ap.add_argument("--skip-fmu", action="store_true")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -27,7 +76,7 @@ def main(argv=None):
     from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
     root = load_root_model()
     print(f"root model: {root.name} ({root.source_path})")
-    print("1/2 virtual compression test (14 x 37.5 mm, r = 0.5 mm) ...")
+    print("1/3 virtual compression test (14 x 37.5 mm, r = 0.5 mm) ...")
     t = time.time()
     res = run_compression_test(root, CompressionSettings(progress=True, vtk_every_m=0.5e-3),
                                out / "compression")
@@ -48,7 +97,7 @@ def main(argv=None):
                                                           error_F_R=eF, error_L=eL))
     if not a.skip_mill:
         from cosim.studies import mill_sweep
-        print("2/2 hammer mill: short batch run at 2840 r/min with the same root ...")
+        print("2/3 hammer mill: short batch run at 2840 r/min with the same root ...")
         t = time.time()
         m = mill_sweep.run(root, out / "mill")
         f = m["final"]
@@ -56,6 +105,8 @@ def main(argv=None):
               f"intact bonds {f['intact_bond_fraction']:.1%}; real-time factor "
               f"{m['real_time_factor']:.0f} ({time.time() - t:.0f} s); outputs in {out / 'mill'}")
         summary["mill"] = m
+    if not a.skip_fmu:
+        summary["fmu_studies"] = fmu_studies(out / "fmu_studies")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     print(f"summary: {out / 'summary.json'}")
     return 0
