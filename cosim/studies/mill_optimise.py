@@ -1611,7 +1611,16 @@ def main(argv=None, evaluate=None) -> int:
             evaluate = synthetic_evaluator(noise=a.noise)
         else:  # the FMU (or its code path), every run kept in the store under --out/runs
             from cosim.studies import mill_sweep
-            fixed = {k: v[0] for k, v in mill_sweep._param_arg(a.param).items()}
+            try:
+                fixed = {k: v[0] for k, v in mill_sweep._param_arg(a.param).items()}
+                design = DEFAULT_DESIGN_BOUNDS if "design" in probs else {}
+                mill_sweep.check_study_inputs(
+                    [a.rpm_min, a.rpm_max], horizons=[a.at_time],
+                    params=dict({k: [v] for k, v in fixed.items()},
+                                **{k: list(v) for k, v in design.items() if k != "rotor_speed_rpm"}))
+            except ValueError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
             kw = {} if a.feed_mass is None else dict(feed_mass_kg=a.feed_mass)
             evaluate = mill_sweep.make_evaluator(a.out, a.at_time, fmu=a.fmu, parameters=fixed,
                                                  direct=a.direct, workers=a.workers,
@@ -1649,6 +1658,12 @@ def main(argv=None, evaluate=None) -> int:
         total += r["n_evaluations"]
         print(r["message"])
     print(f"{total} simulation runs in all; outputs in {a.out}")
+    if not a.synthetic:
+        from cosim.studies import mill_sweep
+        mill_sweep.write_provenance(
+            Path(a.out) / "optimise_provenance.json", "mill_optimise", dict(vars(a)),
+            None if a.direct else Path(a.fmu or mill_sweep.FMU_DEFAULT),
+            {k: v[0] for k, v in mill_sweep._param_arg(a.param).items()})
     return status
 
 

@@ -271,6 +271,8 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
     is missing. Writes ``runs.csv`` (every run), ``sweep.csv`` (means and sds over the seeds)
     and the plots; returns (runs, rows)."""
     from cosim.calibration.executor import RunStore, make_executor
+    params = {k: list(v) for k, v in (params or {}).items()}
+    check_study_inputs(rpms, feed_rates, horizons, seeds, params, feed_mass_kg, step_s)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if not direct:
@@ -280,7 +282,6 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
                 raise FileNotFoundError(f"FMU {fmu} not found")
             from fmu.build import build
             build(FMU_DEFAULT.parent)
-    params = {k: list(v) for k, v in (params or {}).items()}
     todo = list(_factorial(rpms, feed_rates, horizons, seeds, params))
     items = [run_inputs(rpm, seed, h, f, feed_mass_kg, p, step_s, fmu, direct)
              for p, rpm, f, h, seed in todo]
@@ -304,10 +305,88 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
         runner="mill_direct" if direct else "fmu", fmu=None if direct else str(fmu),
         fmu_digest=None if direct else items[0].get("fmu_digest"), executed=executed,
         reused=reused, runs=len(runs)), indent=2) + "\n")
+    write_provenance(out / "sweep_provenance.json", "mill_sweep", dict(
+        rpms=list(rpms), feed_rates_kg_s=list(feed_rates), horizons_s=list(horizons),
+        seeds=list(seeds), params=params, feed_mass_kg=feed_mass_kg, step_s=step_s,
+        direct=direct), None if direct else fmu, params)
     if plots:
         plot_sweep(rows, out / "sweep.png")
         plot_eta_time(out, store, todo, records, out / "sweep_eta_time.png")
     return runs, rows
+
+
+def check_study_inputs(rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=None,
+                       feed_mass_kg=0.0263, step_s=1e-3, base=None):
+    """Refuse a bad study before any run starts: empty lists, unknown FMU parameter names,
+    values outside the FMU's declared ranges (a rotor speed above max_rotor_speed_rpm)."""
+    from cosim.fmu_driver import _grid  # noqa: F401  (pure python)
+    spec = {p[0]: p for p in _fmu_parameters()}
+    params = dict(params or {})
+    for name, vals in (("rpms", rpms), ("feed_rates", feed_rates), ("horizons", horizons),
+                       ("seeds", seeds)):
+        if not len(list(vals)):
+            raise ValueError(f"{name} is empty: give at least one value")
+    for name, vals in params.items():
+        if name not in spec:
+            raise ValueError(f"unknown FMU parameter {name!r}; allowed: {sorted(spec)}")
+        if name == "packing_seed":
+            raise ValueError("packing_seed is set by the seeds; give --seeds")
+        if not len(list(vals)):
+            raise ValueError(f"parameter {name} has no values")
+        _, typ, unit, lo, hi, *_ = spec[name]
+        for v in vals:
+            if typ != "String" and not (lo <= float(v) <= hi):
+                raise ValueError(f"{name} = {v!r} {unit} is outside the FMU's range "
+                                 f"[{lo:g}, {hi:g}] {unit}")
+    top = max(float(v) for v in params.get("max_rotor_speed_rpm", [(base or {}).get(
+        "max_rotor_speed_rpm", spec["max_rotor_speed_rpm"][5])]))
+    for r in rpms:
+        if not 0 <= float(r) <= top:
+            raise ValueError(f"rotor speed {r!r} r/min is outside the FMU's range [0, {top:g}] "
+                             f"r/min (max_rotor_speed_rpm; raise it with --param "
+                             f"max_rotor_speed_rpm=...)")
+    for f in feed_rates:
+        if not 0 <= float(f) <= 1.0:
+            raise ValueError(f"feed rate {f!r} kg/s is outside the FMU's range [0, 1] kg/s")
+    for h in horizons:
+        if not float(h) > 0 or abs(round(float(h) / step_s) * step_s - float(h)) > 1e-9 * max(1, h):
+            raise ValueError(f"horizon {h!r} s must be > 0 and a whole number of steps of "
+                             f"{step_s:g} s")
+    if not feed_mass_kg >= 0:
+        raise ValueError(f"feed mass {feed_mass_kg!r} kg must be >= 0")
+    for sd in seeds:
+        if int(sd) != sd or not 0 <= int(sd) < 2 ** 31:
+            raise ValueError(f"seed {sd!r} must be an integer in [0, 2^31)")
+
+
+def write_provenance(path, study, inputs, fmu=None, params=None):
+    """What a study's results came from: its inputs, the root model file and its sha256, the
+    FMU's content digest, the seeds, the git commit and the date."""
+    import hashlib
+    import subprocess
+    params = params or {}
+    root = [v for v in params.get("root_model_file", [""]) if v] if isinstance(
+        params.get("root_model_file"), list) else [params.get("root_model_file") or ""]
+    files = [Path(r) for r in root if r] or [REPO / "model" / "parameters" /
+                                             "astragalus_root_calibrated.json"]
+    try:
+        commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, timeout=10).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "model",
+                                     "fmu", "cosim"], capture_output=True, text=True,
+                                    timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = None, None
+    d = dict(study=study, inputs=inputs,
+             root_model_files=[dict(path=str(f), sha256=hashlib.sha256(f.read_bytes()).hexdigest()
+                                    if f.exists() else None) for f in files],
+             fmu=str(fmu) if fmu else None, git_commit=commit, uncommitted_changes=dirty,
+             date=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    if fmu:
+        from cosim.fmu_driver import fmu_digest
+        d["fmu_digest"] = fmu_digest(fmu)
+    Path(path).write_text(json.dumps(d, indent=2, default=str) + "\n")
+    return d
 
 
 def make_evaluator(out_dir, horizon_s, fmu=None, parameters=None, feed_rate_kg_s=1.0,
@@ -394,16 +473,17 @@ def _param_keys(runs):
     return [k for k in runs[0] if k not in known and k in _PARAMETER_NAMES]
 
 
-def _fmu_parameter_names():
+def _fmu_parameters():
+    """The FMU's parameter table (fmu/astramill_hammer_mill.py; pure python)."""
     sys.path.insert(0, str(REPO / "fmu"))
     try:
         from astramill_hammer_mill import PARAMETERS
     finally:
         sys.path.remove(str(REPO / "fmu"))
-    return {p[0] for p in PARAMETERS}
+    return PARAMETERS
 
 
-_PARAMETER_NAMES = _fmu_parameter_names()
+_PARAMETER_NAMES = {p[0] for p in _fmu_parameters()}
 
 
 def write_rows(rows, path):
@@ -507,7 +587,8 @@ def _param_arg(items):
     for it in items or []:
         name, _, vals = it.partition("=")
         if name not in _PARAMETER_NAMES:
-            raise SystemExit(f"--param {name}: not an FMU parameter; allowed: {sorted(_PARAMETER_NAMES)}")
+            raise ValueError(f"--param {name}: unknown FMU parameter; allowed: "
+                             f"{sorted(_PARAMETER_NAMES)}")
         conv = int if name in ("hammer_count", "packing_seed", "threads", "segment_pool") else float
         out[name] = [conv(float(v)) if conv is int else conv(v) for v in vals.split(",")]
     return out
@@ -533,14 +614,23 @@ def main(argv=None):
     ap.add_argument("--scheduler", default=None, help="dask.distributed scheduler address")
     ap.add_argument("--plot-only", action="store_true", help="re-plot DIR/sweep.csv")
     a = ap.parse_args(argv)
+    try:
+        a.param = _param_arg(a.param)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if a.plot_only:
         with open(Path(a.out) / "sweep.csv") as f:
             rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
         plot_sweep(rows, Path(a.out) / "sweep.png")
         return 0
-    runs, rows = sweep(a.out, _floats(a.rpms), _floats(a.feed_rates), _floats(a.horizons),
-                       [int(x) for x in a.seeds.split(",")], _param_arg(a.param), a.feed_mass,
-                       a.step, a.fmu, a.direct, a.workers, a.scheduler)
+    try:
+        runs, rows = sweep(a.out, _floats(a.rpms), _floats(a.feed_rates), _floats(a.horizons),
+                           [int(x) for x in a.seeds.split(",") if x.strip()], a.param,
+                           a.feed_mass, a.step, a.fmu, a.direct, a.workers, a.scheduler)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     for r in rows:
         print(f"{r['rotor_speed_rpm']:6.0f} r/min: eta {r['breakage_rate']:.3f} (sd "
               f"{r['breakage_rate_sd']:.3f}), mean power {r['mean_power_W']:.0f} W, "

@@ -339,9 +339,9 @@ def test_cli_runs_all_problems_through_the_evaluate_seam(tmp_path, capsys):
     for name in ("optimise_speed.json", "fastest_speed.json", "optimise_design.json",
                  "pareto.csv", "pareto.png", "report.md"):
         assert (tmp_path / name).exists()
-    with pytest.raises(SystemExit) as e:
-        mo.main(["--out", str(tmp_path)])                    # no evaluator, no --synthetic
-    assert e.value.code == 2
+    # no evaluator, no --synthetic: the FMU; a speed outside its range is refused first
+    assert mo.main(["--out", str(tmp_path / "fmu"), "--rpm-max", "9000"]) == 2
+    assert not (tmp_path / "fmu" / "runs").exists()
 
 
 @pytest.mark.parametrize("kwargs, match", [
