@@ -54,14 +54,84 @@ def fmu_studies(out):
             n_initial=len(d["rpms"]), max_rounds=2, out_dir=out)
         print(f"   {r['message']}")
         res = dict(optimum=r["optimum"], status=r["status"], agreed=r["agreed"],
-                   constraints_hold=r["constraints_hold"], n_evaluations=r["n_evaluations"])
+                   constraints_hold=r["constraints_hold"], n_evaluations=r["n_evaluations"],
+                   prediction=r["prediction"], verification=r["verification"],
+                   eta_required=d["eta_required"], power_limit_W=d["power_limit_W"],
+                   at_time_s=d["horizon_s"])
     except mill_optimise.Infeasible as e:
         print(f"   speed optimisation: infeasible: {e}")
         res = dict(status="infeasible", message=str(e))
     print(f"   {ev.count} FMU runs asked for by the optimisation, {ev.executed} run (the rest "
           f"from the sweep's store); {time.time() - t:.0f} s; sweep.csv, sweep.png, "
           f"optimise_speed.* and report.md in {out}")
+    mill_sweep.write_provenance(out / "optimise_provenance.json", "mill_optimise (make run)",
+                                dict(FMU_DEMO, rpms=list(d["rpms"]), seeds_fit=[0, 1],
+                                     seeds_verify=[100, 101]), mill_sweep.FMU_DEFAULT,
+                                d["parameters"])
     return dict(sweep=rows, optimise_speed=res)
+
+
+def _f(x, fmt):
+    return format(x, fmt) if isinstance(x, (int, float)) and x == x else "-"
+
+
+def write_report(out, summary):
+    """runs/main/report.md: what make run computed, with its plots, naming the recommended
+    rotor speed and its verification in the FMU."""
+    c = summary["compression"]
+    lines = ["# astramill: make run", "",
+             f"Root model: `{summary['root_model']}`.", "",
+             "## Virtual compression test (14 x 37.5 mm, r = 0.5 mm)", "",
+             "| | simulated | measured | error |", "|---|---|---|---|",
+             f"| F_R (N) | {c['F_R_N']:.1f} | 1451.8 | {c['error_F_R']:+.1%} |",
+             f"| L (mm) | {c['L_mm']:.3f} | 4.43 | {c['error_L']:+.1%} |", "",
+             "![force-displacement](compression/force_displacement.png)", ""]
+    m = summary.get("mill")
+    if m:
+        f = m["final"]
+        lines += ["## Hammer mill, short batch (2840 r/min)", "",
+                  f"At t = {f['time_s']:.3f} s: breakage rate {f['eta']:.3f}, shaft power "
+                  f"{f['power_W']:.0f} W, intact bonds {f['intact_bond_fraction']:.1%}; real-time "
+                  f"factor {m['real_time_factor']:.0f}.", "",
+                  "![mill](mill/mill_timeseries.png)", ""]
+    fs = summary.get("fmu_studies")
+    if fs:
+        d = FMU_DEMO
+        lines += ["## Through the FMU: rotor-speed sweep", "",
+                  f"One segment ({d['feed_mass_kg'] * 1e3:g} g asked for at 1 kg/s), "
+                  f"{d['horizon_s'] * 1e3:g} ms per run, packing seed 0 (small configuration; the "
+                  f"README says how to run the study's).", "",
+                  "| rotor speed (r/min) | breakage rate | mean shaft power (W) | specific energy (kWh/t) |",
+                  "|---|---|---|---|"]
+        for r in sorted(fs["sweep"], key=lambda r: r["rotor_speed_rpm"]):
+            lines.append(f"| {r['rotor_speed_rpm']:.0f} | {r['breakage_rate']:.3f} | "
+                         f"{r['mean_power_W']:.0f} | {_f(r['specific_energy_kWh_t'], '.2f')} |")
+        lines += ["", "![sweep](fmu_studies/sweep.png)", "",
+                  "![sweep eta(t)](fmu_studies/sweep_eta_time.png)", "",
+                  "## Recommended rotor speed (casadi on surrogates, verified in the FMU)", ""]
+        o = fs["optimise_speed"]
+        if o.get("status") == "infeasible":
+            lines += [f"Infeasible: {o['message']}", ""]
+        else:
+            rpm = o["optimum"]["rotor_speed_rpm"]
+            v, pr = o["verification"], o["prediction"]
+            lines += [f"Least specific energy with a breakage rate of at least "
+                      f"{o['eta_required']:g} at {o['at_time_s']:g} s and a mean shaft power of at "
+                      f"most {o['power_limit_W']:g} W: **{rpm:.0f} r/min** ({o['status']}; "
+                      f"{o['n_evaluations']} FMU runs).", "",
+                      "| quantity | surrogate | FMU, verification seeds (mean +- sd) |",
+                      "|---|---|---|"]
+            for k, lab in (("specific_energy_kWh_t", "specific energy (kWh/t)"),
+                           ("eta", "breakage rate"), ("mean_power_W", "mean shaft power (W)")):
+                if k in v:
+                    lines.append(f"| {lab} | {_f(pr.get(k), '.4g')} | {_f(v[k]['mean'], '.4g')} "
+                                 f"+- {_f(v[k]['sd'], '.2g')} |")
+            lines += ["", f"Constraints hold in the FMU itself: {o['constraints_hold']}; surrogate "
+                      f"and FMU agree: {o['agreed']}.", "",
+                      "![optimisation](fmu_studies/optimise_speed.png)", "",
+                      "Details: [fmu_studies/report.md](fmu_studies/report.md).", ""]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    return out / "report.md"
 
 
 def main(argv=None):
@@ -108,7 +178,20 @@ def main(argv=None):
     if not a.skip_fmu:
         summary["fmu_studies"] = fmu_studies(out / "fmu_studies")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-    print(f"summary: {out / 'summary.json'}")
+    rep = write_report(out, summary)
+    fs = summary.get("fmu_studies")
+    if fs:
+        print("\n   rotor speed | breakage rate | mean power | specific energy")
+        for r in sorted(fs["sweep"], key=lambda r: r["rotor_speed_rpm"]):
+            print(f"   {r['rotor_speed_rpm']:6.0f} r/min | {r['breakage_rate']:13.3f} | "
+                  f"{r['mean_power_W']:8.0f} W | {_f(r['specific_energy_kWh_t'], '.2f')} kWh/t")
+        o = fs["optimise_speed"]
+        if o.get("status") != "infeasible":
+            v = o["verification"]
+            print(f"   recommended rotor speed: {o['optimum']['rotor_speed_rpm']:.0f} r/min "
+                  f"(verified in the FMU: eta {v['eta']['mean']:.3f} +- {v['eta']['sd']:.3f}, "
+                  f"{v['mean_power_W']['mean']:.0f} W, constraints hold: {o['constraints_hold']})")
+    print(f"summary: {out / 'summary.json'}, report: {rep}")
     return 0
 
 
