@@ -22,7 +22,11 @@ from cosim.studies.compression import MEASURED, plot_curve
 
 # the FMU studies' small configuration: one segment fed at 1 kg/s, 40 ms per run
 FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.04, feed_mass_kg=0.005,
-                parameters={"segment_pool": 1}, eta_required=0.3, power_limit_W=400.0)
+                parameters={"segment_pool": 1}, eta_required=0.25, power_limit_W=450.0,
+                # the surrogate constraints tightened by 2 standard errors of the verification
+                # mean: at an active limit the FMU's mean falls on either side of it about
+                # equally often, and a recommended speed must meet the limit in the FMU
+                constraint_backoff=2.0)
 
 
 def fmu_studies(out):
@@ -51,7 +55,8 @@ def fmu_studies(out):
         r = mill_optimise.optimise_speed(
             ev, rpm_bounds=(min(d["rpms"]), max(d["rpms"])), at_time_s=d["horizon_s"],
             eta_required=d["eta_required"], power_limit_W=d["power_limit_W"],
-            n_initial=len(d["rpms"]), max_rounds=2, out_dir=out)
+            n_initial=len(d["rpms"]), max_rounds=2, out_dir=out,
+            constraint_backoff=d["constraint_backoff"])
         print(f"   {r['message']}")
         res = dict(optimum=r["optimum"], status=r["status"], agreed=r["agreed"],
                    constraints_hold=r["constraints_hold"], n_evaluations=r["n_evaluations"],
