@@ -496,19 +496,9 @@ def _num(x):
 
 
 def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return _num(obj)
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    return obj
+    """Results to JSON (numpy -> python, NaN/inf -> None): the run store's converter."""
+    from cosim.calibration.executor import _jsonable as store_jsonable
+    return store_jsonable(obj)
 
 
 def _round_factor(name, value):
@@ -1196,14 +1186,25 @@ def optimise_speed(evaluate, rpm_bounds=(1500.0, 3600.0), at_time_s=0.2, eta_req
     errors of the verification mean (0: the plain problem; 2: the constraints should then
     also hold in the verification, at some cost in energy). Raises ``Infeasible``.
     """
+    return _speed_problem(
+        evaluate, ("optimise_speed", "specific_energy_kWh_t", "min", "eta"), rpm_bounds,
+        at_time_s, eta_required, power_limit_W, seeds_fit, seeds_verify, n_initial, max_rounds,
+        out_dir, initial_points, constraint_backoff)
+
+
+def _speed_problem(evaluate, what, rpm_bounds, at_time_s, eta_required, power_limit_W,
+                   seeds_fit, seeds_verify, n_initial, max_rounds, out_dir, initial_points,
+                   constraint_backoff):
+    """The speed-only problems: ``what`` = (name, objective feature, sense, eta feature)."""
+    name, objective, sense, eta_feature = what
     rpm_bounds = tuple(map(float, rpm_bounds))
     bounds = _check_bounds({"rotor_speed_rpm": rpm_bounds})
     seeds_fit, seeds_verify = _check_common(at_time_s, eta_required, power_limit_W, seeds_fit,
                                             seeds_verify, max_rounds)
     pts = _speed_points(rpm_bounds, n_initial, initial_points)
-    spec = _Spec("optimise_speed", "specific_energy_kWh_t", "min",
-                 [("eta", ">=", eta_required), ("mean_power_W", "<=", power_limit_W)],
-                 ["specific_energy_kWh_t", "eta", "mean_power_W"], "eta", eta_required,
+    spec = _Spec(name, objective, sense,
+                 [(eta_feature, ">=", eta_required), ("mean_power_W", "<=", power_limit_W)],
+                 [objective, eta_feature, "mean_power_W"], eta_feature, eta_required,
                  power_limit_W, at_time_s)
     study = Study(evaluate, bounds, at_time_s, eta_required)
     settings = _speed_settings(spec.problem, rpm_bounds, at_time_s, eta_required, power_limit_W,
@@ -1225,20 +1226,10 @@ def fastest_speed(evaluate, rpm_bounds=(1500.0, 3600.0), at_time_s=0.2, eta_requ
     extrapolation (both are said in ``notes``). A verification run that never reaches the
     target makes the round disagree. Raises ``Infeasible``.
     """
-    rpm_bounds = tuple(map(float, rpm_bounds))
-    bounds = _check_bounds({"rotor_speed_rpm": rpm_bounds})
-    seeds_fit, seeds_verify = _check_common(at_time_s, eta_required, power_limit_W, seeds_fit,
-                                            seeds_verify, max_rounds)
-    pts = _speed_points(rpm_bounds, n_initial, initial_points)
-    spec = _Spec("fastest_speed", "time_to_reach_s", "min",
-                 [("eta_horizon", ">=", eta_required), ("mean_power_W", "<=", power_limit_W)],
-                 ["time_to_reach_s", "eta_horizon", "mean_power_W"], "eta_horizon",
-                 eta_required, power_limit_W, at_time_s)
-    study = Study(evaluate, bounds, at_time_s, eta_required)
-    settings = _speed_settings(spec.problem, rpm_bounds, at_time_s, eta_required, power_limit_W,
-                               seeds_fit, seeds_verify, n_initial, max_rounds, constraint_backoff)
-    return _run_problem(study, spec, bounds, seeds_fit, seeds_verify, max_rounds,
-                        constraint_backoff, out_dir, settings, pts)
+    return _speed_problem(
+        evaluate, ("fastest_speed", "time_to_reach_s", "min", "eta_horizon"), rpm_bounds,
+        at_time_s, eta_required, power_limit_W, seeds_fit, seeds_verify, n_initial, max_rounds,
+        out_dir, initial_points, constraint_backoff)
 
 
 def optimise_design(evaluate, bounds=None, at_time_s=0.2, eta_required=0.6,
