@@ -46,11 +46,7 @@ def stage_model(dest: Path):
 
 
 def build(out_dir=REPO / "build", validate=True, log=print):
-    sys.path.insert(0, str(HERE))
-    try:
-        from astramill_hammer_mill import BUNDLE_MANIFEST, bundle_digest
-    finally:
-        sys.path.remove(str(HERE))
+    BUNDLE_MANIFEST, bundle_digest = _slave_tools()
     from pythonfmu import FmuBuilder
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,6 +74,41 @@ def build(out_dir=REPO / "build", validate=True, log=print):
             raise SystemExit(f"{fmu} fails fmpy's validation:\n" + "\n".join(problems))
         log("fmpy.validation.validate_fmu: no problems")
     return fmu
+
+
+def _slave_tools():
+    sys.path.insert(0, str(HERE))
+    try:
+        from astramill_hammer_mill import BUNDLE_MANIFEST, bundle_digest
+    finally:
+        sys.path.remove(str(HERE))
+    return BUNDLE_MANIFEST, bundle_digest
+
+
+def is_current(fmu_path):
+    """Was this FMU built from the sources as they are now (the model package's digest and
+    the slave script)?"""
+    import zipfile
+    manifest_name, bundle_digest = _slave_tools()
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            man = json.loads(z.read(f"resources/{manifest_name}"))
+            script = z.read(f"resources/{SCRIPT.name}")
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return False
+    with tempfile.TemporaryDirectory(prefix="astramill_digest_") as tmp:
+        digest = bundle_digest(stage_model(Path(tmp)))
+    return man.get("bundle_sha256") == digest and script == SCRIPT.read_bytes()
+
+
+def ensure_built(out_dir=REPO / "build", log=print):
+    """The FMU in ``out_dir``, built (again) when it is missing or older than the sources."""
+    fmu = Path(out_dir) / FMU_NAME
+    if fmu.exists() and is_current(fmu):
+        return fmu
+    log(f"{'re' if fmu.exists() else ''}building {fmu} (the sources changed)" if fmu.exists()
+        else f"building {fmu}")
+    return build(out_dir, log=log)
 
 
 def main(argv=None):

@@ -38,9 +38,8 @@ def fmu_studies(out):
     print("3/3 the mill as an FMU: build, a rotor-speed sweep through it and the casadi speed "
           "optimisation (one segment, 40 ms per run; the first use compiles the FMU's kernels, "
           "about 80 s) ...")
-    if not mill_sweep.FMU_DEFAULT.exists():
-        from fmu.build import build
-        build(mill_sweep.FMU_DEFAULT.parent)
+    from fmu.build import ensure_built
+    ensure_built(mill_sweep.FMU_DEFAULT.parent, log=lambda m: print(f"   {m}"))
     runs, rows = mill_sweep.sweep(out, d["rpms"], horizons=(d["horizon_s"],), seeds=(0,),
                                   params={k: [v] for k, v in d["parameters"].items()},
                                   feed_mass_kg=d["feed_mass_kg"])

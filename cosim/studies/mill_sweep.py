@@ -276,12 +276,7 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if not direct:
-        fmu = Path(fmu or FMU_DEFAULT)
-        if not fmu.exists():
-            if Path(fmu).resolve() != FMU_DEFAULT.resolve():
-                raise FileNotFoundError(f"FMU {fmu} not found")
-            from fmu.build import build
-            build(FMU_DEFAULT.parent)
+        fmu = _the_fmu(fmu)
     todo = list(_factorial(rpms, feed_rates, horizons, seeds, params))
     items = [run_inputs(rpm, seed, h, f, feed_mass_kg, p, step_s, fmu, direct)
              for p, rpm, f, h, seed in todo]
@@ -313,6 +308,17 @@ def sweep(out_dir, rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=
         plot_sweep(rows, out / "sweep.png")
         plot_eta_time(out, store, todo, records, out / "sweep_eta_time.png")
     return runs, rows
+
+
+def _the_fmu(fmu=None):
+    """A given FMU as it is (it must exist); the default one built, or rebuilt when the
+    sources have changed since (``fmu.build.ensure_built``)."""
+    if fmu is not None and Path(fmu).resolve() != FMU_DEFAULT.resolve():
+        if not Path(fmu).exists():
+            raise FileNotFoundError(f"FMU {fmu} not found")
+        return Path(fmu)
+    from fmu.build import ensure_built
+    return ensure_built(FMU_DEFAULT.parent)
 
 
 def check_study_inputs(rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), params=None,
@@ -404,10 +410,7 @@ def make_evaluator(out_dir, horizon_s, fmu=None, parameters=None, feed_rate_kg_s
     out = Path(out_dir)
     store = RunStore(out)
     if not direct:
-        fmu = Path(fmu or FMU_DEFAULT)
-        if not fmu.exists() and fmu.resolve() == FMU_DEFAULT.resolve():
-            from fmu.build import build
-            build(FMU_DEFAULT.parent)
+        fmu = _the_fmu(fmu)
 
     def evaluate(points, seeds):
         todo = [(dict(p), int(sd)) for p in points for sd in seeds]
