@@ -95,7 +95,9 @@ print(json.dumps(dict(wall_s=wall, dem_steps=m.sim.step - steps0, particles=floa
 
 def _run(code, *args, env=None):
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
-        f.write(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+        # flush and os._exit: see the known issue of an abort at exit (README)
+        f.write(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code) +
+                "\nimport os\nsys.stdout.flush(); os._exit(0)\n")
     e = dict(os.environ)
     e.update(env or {})
     r = subprocess.run([sys.executable, f.name, *map(str, args)], capture_output=True, text=True,

@@ -37,11 +37,24 @@ def fmu_path(tmp_path_factory):
     return p
 
 
+# Known issue (README, "The mill as an FMU"): a process that ran the FMU can abort at exit
+# with glibc's "corrupted double-linked list" (in libgfortran's exit handler; seen in about
+# 1 of 20-30 FMU test processes, always after every result was written). The scripts flush
+# and leave with os._exit(0), which skips the exit handlers; an abort before that point still
+# fails the test.
+EXIT_CLEANLY = "\nimport os as _os, sys as _sys\n_sys.stdout.flush(); _sys.stderr.flush(); _os._exit(0)\n"
+
+
+def script_text(code):
+    """A test script: the repository at the end of sys.path, ``code``, a clean exit."""
+    return f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code) + EXIT_CLEANLY
+
+
 def run_script(code, tmp_path, timeout=900, check=True, **env):
     """Run ``code`` in a fresh interpreter (cwd: tmp_path, the repository only at the end of
     sys.path for cosim.fmu_driver); the last stdout line is JSON. Returns (dict, completed)."""
     script = tmp_path / f"script_{abs(hash(code)) % 10 ** 8}.py"
-    script.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    script.write_text(script_text(code))
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=fmu_env(**env),
                        capture_output=True, text=True, timeout=timeout)
     if check:

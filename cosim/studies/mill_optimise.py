@@ -1597,6 +1597,7 @@ def main(argv=None, evaluate=None) -> int:
     bad = [p for p in probs if p not in PROBLEMS]
     if bad:
         ap.error(f"--problems: unknown {bad}; choose from {', '.join(PROBLEMS)}")
+    fmu_evaluator = evaluate is None and not a.synthetic
     if evaluate is None:
         if a.synthetic:
             evaluate = synthetic_evaluator(noise=a.noise)
@@ -1649,7 +1650,7 @@ def main(argv=None, evaluate=None) -> int:
         total += r["n_evaluations"]
         print(r["message"])
     print(f"{total} simulation runs in all; outputs in {a.out}")
-    if not a.synthetic:
+    if fmu_evaluator:
         from cosim.studies import mill_sweep
         mill_sweep.write_provenance(
             Path(a.out) / "optimise_provenance.json", "mill_optimise", dict(vars(a)),

@@ -95,11 +95,11 @@ def test_two_instances_stepped_alternately_match_separate_runs(fmu_path, tmp_pat
     print(json.dumps(res))
     """
     script = tmp_path / "alt.py"
-    from tests.conftest import REPO, fmu_env
+    from tests.conftest import REPO, fmu_env, script_text
     import subprocess
     import sys
     import textwrap
-    script.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    script.write_text(script_text(code))
     runs = {}
     for mode in ("both", "a", "b"):
         r = subprocess.run([sys.executable, str(script), str(fmu_path), mode], cwd=tmp_path,

@@ -25,9 +25,9 @@ def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path):
     import sys
     import textwrap
     import json
-    from tests.conftest import REPO, fmu_env
+    from tests.conftest import REPO, fmu_env, script_text
     path = tmp_path / "cmp.py"
-    path.write_text(f"import sys\nsys.path.append({str(REPO)!r})\n" + textwrap.dedent(code))
+    path.write_text(script_text(code))
     for who in ("fmpy", "libcosim"):
         r = subprocess.run([sys.executable, str(path), who], cwd=tmp_path, env=fmu_env(),
                            capture_output=True, text=True, timeout=900)
