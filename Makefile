@@ -23,7 +23,7 @@ test-slow: $(VENV_OK)
 
 bench: $(VENV_OK)
 	$(PY) -m model.bench
-	$(PY) -m fmu.bench --out build/bench
+	$(PY) -m cosim.fmu_bench --out build/bench
 
 # the hammer mill as an FMI 2.0 co-simulation FMU: build/AstragalusHammerMill.fmu, validated
 fmu: $(VENV_OK)

@@ -1,4 +1,4 @@
-"""Benchmark case ``fmu`` (part of ``make bench``): python -m fmu.bench [--threads 1,2].
+"""Benchmark case ``fmu`` (part of ``make bench``): python -m cosim.fmu_bench [--threads 1,2].
 
 Prints JSON lines:
 - ``fmu_first_step`` (cold, warm): wall time from loading the FMU (fmpy: extract,
@@ -109,7 +109,7 @@ def _run(code, *args, env=None):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m fmu.bench")
+    ap = argparse.ArgumentParser(prog="python -m cosim.fmu_bench")
     ap.add_argument("--out", default=str(REPO / "build" / "bench"))
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--warmup", type=float, default=0.04, help="untimed simulated s")
