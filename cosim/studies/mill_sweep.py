@@ -163,7 +163,6 @@ def run_inputs(rpm, seed, horizon_s, feed_rate_kg_s=1.0, feed_mass_kg=BATCH_SEGM
              condition=dict(rotor_speed_rpm=float(rpm), feed_rate_kg_s=float(feed_rate_kg_s),
                             feed_mass_kg=float(feed_mass_kg), horizon_s=float(horizon_s)))
     if direct:
-        from cosim.calibration.executor import model_code_tag
         d.update(runner="mill_direct", code=_mill_code_tag())
     else:
         from cosim.fmu_driver import fmu_digest
@@ -325,7 +324,6 @@ def check_study_inputs(rpms, feed_rates=(1.0,), horizons=(0.2,), seeds=(0,), par
                        feed_mass_kg=0.0263, step_s=1e-3, base=None):
     """Refuse a bad study before any run starts: empty lists, unknown FMU parameter names,
     values outside the FMU's declared ranges (a rotor speed above max_rotor_speed_rpm)."""
-    from cosim.fmu_driver import _grid  # noqa: F401  (pure python)
     spec = {p[0]: p for p in _fmu_parameters()}
     params = dict(params or {})
     for name, vals in (("rpms", rpms), ("feed_rates", feed_rates), ("horizons", horizons),
