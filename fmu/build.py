@@ -77,11 +77,7 @@ def build(out_dir=REPO / "build", validate=True, log=print):
 
 
 def _slave_tools():
-    sys.path.insert(0, str(HERE))
-    try:
-        from astramill_hammer_mill import BUNDLE_MANIFEST, bundle_digest
-    finally:
-        sys.path.remove(str(HERE))
+    from fmu.astramill_hammer_mill import BUNDLE_MANIFEST, bundle_digest
     return BUNDLE_MANIFEST, bundle_digest
 
 

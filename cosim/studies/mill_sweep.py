@@ -185,11 +185,7 @@ def _mill_code_tag():
 
 def _direct(inputs):
     """The run through the mill's own API: what the FMU's doStep does, step by step."""
-    sys.path.insert(0, str(REPO / "fmu"))
-    try:
-        from astramill_hammer_mill import build_mill, outputs_from_row
-    finally:
-        sys.path.remove(str(REPO / "fmu"))
+    from fmu.astramill_hammer_mill import build_mill, outputs_from_row
     from cosim.fmu_driver import _grid, _schedule
     mill = build_mill(inputs["parameters"])
     at = _schedule(inputs["schedule"])
@@ -475,12 +471,8 @@ def _param_keys(runs):
 
 
 def _fmu_parameters():
-    """The FMU's parameter table (fmu/astramill_hammer_mill.py; pure python)."""
-    sys.path.insert(0, str(REPO / "fmu"))
-    try:
-        from astramill_hammer_mill import PARAMETERS
-    finally:
-        sys.path.remove(str(REPO / "fmu"))
+    """The FMU's parameter table (fmu/astramill_hammer_mill.py; imports only pythonfmu)."""
+    from fmu.astramill_hammer_mill import PARAMETERS
     return PARAMETERS
 
 
@@ -598,7 +590,7 @@ def _param_arg(items):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_sweep",
                                  description="Rotor-speed sweeps of the hammer mill through its FMU")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out", default=None, help="output folder (needed unless --plot-run)")
     ap.add_argument("--rpms", default="1500,2000,2500,2840,3500", help="r/min, comma list")
     ap.add_argument("--feed-rates", default="1.0", help="kg/s, comma list (while feeding)")
     ap.add_argument("--feed-mass", type=float, default=BATCH_SEGMENTS * SEGMENT_MASS_KG,
@@ -614,7 +606,14 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--scheduler", default=None, help="dask.distributed scheduler address")
     ap.add_argument("--plot-only", action="store_true", help="re-plot DIR/sweep.csv")
+    ap.add_argument("--plot-run", metavar="RUN_DIR", default=None,
+                    help="plot one direct mill run (RUN_DIR/mill_timeseries.csv) and stop")
     a = ap.parse_args(argv)
+    if a.plot_run:
+        print(plot_run(Path(a.plot_run)))
+        return 0
+    if not a.out:
+        ap.error("--out is required")
     try:
         a.param = _param_arg(a.param)
     except ValueError as e:

@@ -3,8 +3,8 @@
     result = run_mill(load_root_model(), MillSettings(rotor_speed_rpm=2840, duration_s=0.2))
     result.series["eta"], result.series["power_W"], result.summary
 
-Command line (writes the time series CSV, fragment size distributions, VTK snapshots, a
-JSON summary and, when ``cosim`` and matplotlib are importable, the plots into DIR):
+Command line (writes the time series CSV, fragment size distributions, VTK snapshots and a
+JSON summary into DIR; ``python -m cosim.studies.mill_sweep --plot-run DIR`` draws them):
 
     python -m model.scenarios.hammer_mill --rotor-speed 2840 --duration 0.2 --out DIR
 
@@ -1388,13 +1388,9 @@ def main(argv=None):
           f"fed {f['fed_mass_kg'] * 1e3:.2f} g, discharged {f['discharged_mass_kg'] * 1e3:.3f} g")
     print(f"{res.summary['steps']} steps of {res.summary['dt_s']:.3g} s in {res.summary['run_wall_s']:.0f} s: "
           f"real-time factor {res.summary['real_time_factor']:.0f}")
+    # plotting is a workflow (cosim/), not physics: the model only says how
     if not a.no_plots:
-        try:
-            from cosim.studies.mill_sweep import plot_run
-        except ImportError:
-            plot_run = None
-        if plot_run is not None:
-            plot_run(Path(a.out))
+        print(f"plots: python -m cosim.studies.mill_sweep --plot-run {a.out}")
     print(f"results in {a.out}")
     return 0
 
