@@ -33,13 +33,25 @@ runs, without a person in the loop:
 4. **Desirability optimum** (target goals for both responses, limits symmetric around the
    target) inside the Box-Behnken box (widened to +-``opt_extrapolate`` = 1.5 coded units only
    when the surfaces cannot reach the aim inside it); of the solutions with the best
-   desirability, the one nearest the design centre (the best-supported prediction). **Verification**: the optimum on
-   ``verify_seeds`` (3) fresh packing seeds (after the centre-point seeds); mean, spread and
-   errors. If a mean misses its target by more than ``tol`` (0.5 %), up to ``refine`` (2)
-   bias-corrected rounds: the targets of the optimisation are shifted by the verified bias
-   (mean - prediction) and the new optimum is verified on the same seeds. The round with the
-   smallest combined error of the means is the result.
-5. The calibrated root model (the base model with the calibrated bond) is written with its
+   desirability, the one nearest the design centre (the best-supported prediction).
+   **Bias correction** on the *correction seeds*: the optimum is run on them; if a mean misses
+   its target by more than ``tol`` (0.5 %), up to ``refine`` (2) more rounds aim the surfaces
+   at target - (mean - prediction) and run the new optimum on the same seeds. The round with
+   the smallest combined error of the means is the calibration. How many correction seeds
+   (``correction_seeds`` 0 = auto): the verified mean's error is the correction's residual
+   (sd cv/sqrt(n_c)) plus the verification's own noise (cv/sqrt(n_v)), cv the seed-to-seed
+   scatter of the Box-Behnken centre points; n_c is the smallest number with
+   ``reach_z x cv x sqrt(1/n_c + 1/n_v) <= goal`` (1 x, 1.5 %) for both responses, within
+   [``min_correction_seeds``, ``max_correction_seeds``] = [3, 12]; the report states the
+   resulting probability of meeting the goal.
+5. **Verification** on ``verify_seeds`` (6) packings used for nothing else (from
+   ``verification_seed0``, default ``seed + 100``), run once, at the end: the reported result
+   is their mean with its ``ci_level`` (95 %) t-interval. The calibration *holds* when, for F_R
+   and L, the interval contains the measured value and the mean is within ``goal_percent``
+   (1.5 %) of it. Three seed sets, kept apart and written into the report and the parameter
+   file: design seeds (``seed ...``: screening, ascent, Box-Behnken), correction seeds (the
+   next ones), verification seeds.
+6. The calibrated root model (the base model with the calibrated bond) is written with its
    provenance (targets, specimen, design tables, fits, verification, git hash, date) to
    ``model/parameters/astragalus_root_calibrated.json``, the loader's default - only for a
    campaign at the paper's specimen and resolution with the real engine; other campaigns
@@ -191,10 +203,16 @@ class CampaignConfig:
     bbd_min_half_range: float = 0.25
     bbd_seeds: str = "cycle"          # cycle | common (edge runs all on ``seed``)
     centre_points: int = 5
-    verify_seeds: int = 3
+    verify_seeds: int = 6             # verification only, never looked at before the end
+    verification_seed0: int | None = None  # first verification seed (default seed + 100)
+    correction_seeds: int = 0         # 0: chosen from the Box-Behnken centre scatter (correction_count)
+    min_correction_seeds: int = 3
+    max_correction_seeds: int = 12
+    reach_z: float = 1.0              # the rule: z x sd of the verified mean's error <= goal
+    goal_percent: dict = field(default_factory=lambda: {"F_R": 1.5, "L": 1.5})
+    ci_level: float = 0.95
     refine: int = 2
     tol_percent: dict = field(default_factory=lambda: {"F_R": 0.5, "L": 0.5})
-    accept_percent: dict = field(default_factory=lambda: {"F_R": 1.0, "L": 1.6})
     opt_starts: int = 30
     opt_extrapolate: float = 1.5      # widened box (coded) when the aim is out of the design box
     stop_drop_ratio: float = 0.6
@@ -263,6 +281,7 @@ class Campaign:
                            for f, lv in ((f, self.levels["factors"][f]) for f in FACTORS)]
         self.limits = {f: tuple(self.levels["limits"][f]) for f in FACTORS}
         self.used: dict[str, list[str]] = {}
+        self._seed_of: dict[str, int] = {}
 
     # ---------------------------------------------------------------- inputs
     def settings(self) -> dict:
@@ -292,6 +311,8 @@ class Campaign:
     def evaluate(self, rows: list[dict], seeds: list[int], stage: str, desc: str) -> list[dict]:
         items = [self.inputs(r, s) for r, s in zip(rows, seeds)]
         recs = self.ex.run(items, self.store, desc=desc)
+        for r, s in zip(recs, seeds):
+            self._seed_of[r["key"]] = int(s)
         self.used.setdefault(stage, [])
         for r in recs:
             if r["key"] not in self.used[stage]:
@@ -356,11 +377,11 @@ class Campaign:
         seeds = [cfg.seed] * len(rows)
         centre = {f.name: f.centre for f in self.pb_factors}
         n_a = self.ascent_seeds()
-        self.log(f"[1/4] Plackett-Burman screening: {len(rows)} runs + the centre point"
+        self.log(f"[1/5] Plackett-Burman screening: {len(rows)} runs + the centre point"
                  + (f" on {len(n_a)} seeds" if len(n_a) > 1 else ""))
         # the centre point (same seed(s) as the ascent) measures the curvature and is the
         # origin of the ascent
-        recs = self.evaluate(rows + [centre] * len(n_a), seeds + n_a, "screening", "1/4 Plackett-Burman")
+        recs = self.evaluate(rows + [centre] * len(n_a), seeds + n_a, "screening", "1/5 Plackett-Burman")
         self._require_ok(recs, "Plackett-Burman screening")
         crecs, recs = recs[len(rows):], recs[:len(rows)]
         table = self._table(rows, recs, seeds)
@@ -420,7 +441,7 @@ class Campaign:
         best = 0
         s = 0
         last = int(path["step"].max())
-        self.log(f"[2/4] steepest ascent on {', '.join(chosen)} (batches of {batch})")
+        self.log(f"[2/5] steepest ascent on {', '.join(chosen)} (batches of {batch})")
         outside = {}
         for t in range(last + 1):
             row = path.loc[path.step == t].iloc[0]
@@ -439,7 +460,7 @@ class Campaign:
                 break
             aseeds = self.ascent_seeds()
             recs = self.evaluate([n for _, n in todo for _ in aseeds], aseeds * len(todo), "ascent",
-                                 f"2/4 ascent steps {todo[0][0]}-{todo[-1][0]}")
+                                 f"2/5 ascent steps {todo[0][0]}-{todo[-1][0]}")
             for i, (t, _) in enumerate(todo):
                 recs_by_step[t] = recs[i * len(aseeds):(i + 1) * len(aseeds)]
             # decide in step order, using only what the order up to each step shows
@@ -515,9 +536,9 @@ class Campaign:
             # natural = c + x h exactly, so the centre is the best step itself (its run is reused)
             row.update({f: box[f][0] + float(design.coded[f].iloc[i]) * box[f][1] for f in chosen})
             rows.append({f: row[f] for f in FACTORS})
-        self.log(f"[3/4] Box-Behnken design on {', '.join(chosen)}: {design.n_runs} runs "
+        self.log(f"[3/5] Box-Behnken design on {', '.join(chosen)}: {design.n_runs} runs "
                  f"({int(is_centre.sum())} centre points on seeds {cfg.seed}-{cfg.seed + k - 1})")
-        recs = self.evaluate(rows, seeds, "surface", "3/4 Box-Behnken")
+        recs = self.evaluate(rows, seeds, "surface", "3/5 Box-Behnken")
         self._require_ok(recs, "Box-Behnken design")
         table = self._table(rows, recs, seeds)
         table.insert(0, "run", np.arange(1, len(rows) + 1))
@@ -575,9 +596,86 @@ class Campaign:
         opt["targets"] = dict(targets)
         return opt
 
-    def verification(self, srf: dict) -> dict:
+    # ---------------------------------------------------------------- seed sets
+    def design_seeds(self) -> list[int]:
+        """Screening, ascent and Box-Behnken: ``seed ...`` (centre points and ascent repeats)."""
+        n = max(int(self.cfg.centre_points), len(self.ascent_seeds()))
+        return [self.cfg.seed + i for i in range(n)]
+
+    def correction_seed_list(self, n: int) -> list[int]:
+        """The bias-correction rounds: the ``n`` seeds after the design seeds."""
+        d = self.design_seeds()
+        return [d[-1] + 1 + i for i in range(n)]
+
+    def verification_seed_list(self) -> list[int]:
+        """Verification only: ``verify_seeds`` seeds from ``verification_seed0`` (default seed + 100)."""
+        s0 = self.cfg.seed + 100 if self.cfg.verification_seed0 is None else int(self.cfg.verification_seed0)
+        return [s0 + i for i in range(int(self.cfg.verify_seeds))]
+
+    def check_seed_sets(self):
+        d = set(self.design_seeds())
+        c = set(self.correction_seed_list(max(self.cfg.max_correction_seeds, self.cfg.correction_seeds)))
+        v = set(self.verification_seed_list())
+        clash = sorted((d | c) & v)
+        if clash:
+            raise CampaignError(
+                f"verification seeds {sorted(v)} overlap the design/correction seeds (e.g. {clash[:3]}); "
+                f"choose --verification-seed0 outside {min(d | c)}-{max(d | c)}")
+
+    def correction_count(self, srf: dict) -> dict:
+        """How many correction seeds, from the scatter the design runs measure (module doc)."""
         cfg = self.cfg
-        seeds = [cfg.seed + cfg.centre_points + i for i in range(cfg.verify_seeds)]
+        n_v = int(cfg.verify_seeds)
+        z = float(cfg.reach_z)
+        per = {}
+        for r in RESPONSES:
+            cv = float(srf["scatter"].get(r, {}).get("cv_percent", float("nan"))) if srf["scatter"] else float("nan")
+            g = float(cfg.goal_percent[r])
+            room = (g / (z * cv)) ** 2 - 1.0 / n_v if cv > 0 else float("inf")
+            need = math.ceil(1.0 / room - 1e-9) if room > 0 and math.isfinite(room) else (
+                1 if math.isinf(room) else math.inf)
+            per[r] = dict(cv_percent=cv, goal_percent=g, needed=need)
+        if cfg.correction_seeds > 0:
+            n, how = int(cfg.correction_seeds), "given (--correction-seeds)"
+        else:
+            need = max(p["needed"] for p in per.values())
+            n = int(min(max(need, cfg.min_correction_seeds), cfg.max_correction_seeds))
+            how = ("chosen from the Box-Behnken centre points' scatter" if need <= cfg.max_correction_seeds else
+                   f"capped at --max-correction-seeds {cfg.max_correction_seeds}: the design scatter asks for "
+                   + ("more than the verification's own noise allows" if math.isinf(need) else f"{need}"))
+        for r, p in per.items():
+            sd = p["cv_percent"] * math.sqrt(1.0 / n + 1.0 / n_v)
+            p["sd_of_verified_error_percent"] = sd
+            p["probability_within_goal"] = (math.erf(p["goal_percent"] / (sd * math.sqrt(2.0)))
+                                            if sd > 0 else 1.0)
+        return dict(n=n, how=how, z=z, n_verify=n_v, per_response=per)
+
+    def _stats(self, table: pd.DataFrame, opt: dict | None) -> dict:
+        from scipy import stats as st
+        T = self.targets
+        out = {}
+        for r in RESPONSES:
+            v = table[r].to_numpy(dtype=float)
+            n = len(v)
+            sd = float(v.std(ddof=1)) if n > 1 else 0.0
+            sem = sd / math.sqrt(n) if n > 1 else 0.0
+            half = float(st.t.ppf(0.5 + self.cfg.ci_level / 2, n - 1)) * sem if n > 1 else float("nan")
+            out[r] = dict(n=n, mean=float(v.mean()), sd=sd, min=float(v.min()), max=float(v.max()), sem=sem,
+                          ci_low=float(v.mean() - half), ci_high=float(v.mean() + half),
+                          ci_level=self.cfg.ci_level,
+                          error_percent=float(100 * (v.mean() - T[r]) / T[r]),
+                          cv_percent=100 * sd / float(v.mean()))
+            if opt is not None:
+                out[r]["predicted"] = float(opt["solution"].predicted[r])
+        return out
+
+    def correction(self, srf: dict) -> dict:
+        """Desirability optimum, run on the correction seeds; up to ``refine`` bias-corrected
+        rounds (the aim shifted by the correction seeds' mean - prediction). The round with the
+        smallest combined error of the correction means is the calibration."""
+        cfg = self.cfg
+        rule = self.correction_count(srf)
+        seeds = self.correction_seed_list(rule["n"])
         T = self.targets
         rounds = []
         aim = dict(T)
@@ -587,43 +685,64 @@ class Campaign:
             if rounds and all(math.isclose(x[f], rounds[-1]["natural"][f], rel_tol=1e-7) for f in FACTORS):
                 rounds[-1]["notes"].append("the corrected optimum did not move; refinement stopped")
                 break
-            self.log(f"[4/4] verification round {j + 1}: optimum "
-                     + ", ".join(f"{f} = {x[f]:.5g}" for f in FACTORS) + f" on seeds {seeds}")
-            recs = self.evaluate([x] * len(seeds), seeds, "verification", f"4/4 verification {j + 1}")
-            self._require_ok(recs, "verification")
+            self.log(f"[4/5] correction round {j + 1}: optimum "
+                     + ", ".join(f"{f} = {x[f]:.5g}" for f in FACTORS) + f" on correction seeds {seeds}")
+            recs = self.evaluate([x] * len(seeds), seeds, "correction", f"4/5 correction {j + 1}")
+            self._require_ok(recs, "correction round")
             table = self._table([x] * len(seeds), recs, seeds)
-            stats = {}
-            for r in RESPONSES:
-                v = table[r].to_numpy(dtype=float)
-                stats[r] = dict(mean=float(v.mean()), sd=float(v.std(ddof=1)) if len(v) > 1 else 0.0,
-                                min=float(v.min()), max=float(v.max()),
-                                sem=float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0,
-                                error_percent=float(100 * (v.mean() - T[r]) / T[r]),
-                                predicted=float(opt["solution"].predicted[r]))
-                stats[r]["cv_percent"] = 100 * stats[r]["sd"] / stats[r]["mean"]
+            stats = self._stats(table, opt)
             err = combined_error(stats["F_R"]["mean"], stats["L"]["mean"], T)
             rounds.append(dict(round=j + 1, aim=dict(aim), natural=x, optimum=opt, table=table,
                                stats=stats, error=err, keys=[r["key"] for r in recs], notes=[]))
             if all(abs(stats[r]["error_percent"]) <= cfg.tol_percent[r] for r in RESPONSES):
                 break
-            # bias correction: aim the surface at T - (verified mean - prediction)
+            # bias correction: aim the surface at T - (correction mean - prediction)
             aim = {r: T[r] - (stats[r]["mean"] - stats[r]["predicted"]) for r in RESPONSES}
         best = min(range(len(rounds)), key=lambda i: (round(rounds[i]["error"], 12), i))
-        final = rounds[best]
-        accept = {r: abs(final["stats"][r]["error_percent"]) <= cfg.accept_percent[r] for r in RESPONSES}
-        return dict(seeds=seeds, rounds=rounds, best=best, final=final, accepted=accept)
+        return dict(seeds=seeds, rule=rule, rounds=rounds, best=best, final=rounds[best])
+
+    def verification(self, cor: dict) -> dict:
+        """The calibrated parameters on the verification seeds, once, at the end: the reported
+        result (mean and confidence interval). Nothing is decided from these runs."""
+        cfg = self.cfg
+        seeds = self.verification_seed_list()
+        x = cor["final"]["natural"]
+        self.log(f"[5/5] verification on {len(seeds)} unseen packing seeds {seeds}")
+        recs = self.evaluate([x] * len(seeds), seeds, "verification", "5/5 verification")
+        self._require_ok(recs, "verification")
+        table = self._table([x] * len(seeds), recs, seeds)
+        stats = self._stats(table, cor["final"]["optimum"])
+        holds = {}
+        for r in RESPONSES:
+            s = stats[r]
+            contains = bool(s["ci_low"] <= self.targets[r] <= s["ci_high"])
+            within = bool(abs(s["error_percent"]) <= cfg.goal_percent[r])
+            holds[r] = dict(ci_contains_target=contains, mean_within_goal=within, holds=contains and within)
+        return dict(seeds=seeds, natural=x, table=table, stats=stats, keys=[r["key"] for r in recs],
+                    holds=holds, accepted=all(h["holds"] for h in holds.values()))
 
     # ---------------------------------------------------------------- all
+    def seed_sets(self, cor: dict, ver: dict) -> dict:
+        """Which packing seeds did what (the report's and the parameter file's seed table)."""
+        design = sorted({int(x) for stage in ("screening", "ascent", "surface")
+                         for x in self._stage_seeds(stage)})
+        return {"design": design, "correction": list(cor["seeds"]), "verification": list(ver["seeds"])}
+
+    def _stage_seeds(self, stage):
+        return [self._seed_of[k] for k in self.used.get(stage, [])]
+
     def run(self) -> dict:
         t0 = time.time()
+        self.check_seed_sets()
         pb = self.screening()
         asc = self.ascent(pb)
         srf = self.surface(pb, asc)
-        ver = self.verification(srf)
+        cor = self.correction(srf)
+        ver = self.verification(cor)
         used = list(dict.fromkeys(k for v in self.used.values() for k in v))
         return dict(config=self.cfg, targets=self.targets, levels=self.levels, base=self.base,
                     code_tag=self.code_tag, settings=self.settings(), pb=pb, ascent=asc, surface=srf,
-                    verification=ver, used=dict(self.used), n_runs=len(used),
+                    correction=cor, verification=ver, seed_sets=self.seed_sets(cor, ver), used=dict(self.used), n_runs=len(used),
                     wall_time_s=time.time() - t0)
 
 
@@ -637,8 +756,8 @@ def _records(df: pd.DataFrame) -> list:
 def summary_dict(res: dict) -> dict:
     """The deterministic, JSON-able summary of a campaign (campaign.json)."""
     cfg = res["config"]
-    ver = res["verification"]
-    fin = ver["final"]
+    cor, ver = res["correction"], res["verification"]
+    fin = cor["final"]
     return {
         "targets_reference": cfg.targets, "targets_simulated": res["targets"],
         "specimen": {"diameter_m": cfg.diameter_m, "length_m": cfg.length_m,
@@ -658,12 +777,16 @@ def summary_dict(res: dict) -> dict:
                         "runs": _records(res["surface"]["table"]),
                         "fits": {r: f.to_dict() for r, f in res["surface"]["fits"].items()},
                         "centre_scatter": res["surface"]["scatter"], "notes": res["surface"]["notes"]},
-        "verification": {"seeds": ver["seeds"], "rounds": [
+        "seed_sets": res["seed_sets"],
+        "correction": {"seeds": cor["seeds"], "rule": cor["rule"], "rounds": [
             {"round": r["round"], "aim": r["aim"], "natural": r["natural"], "stats": r["stats"],
              "error": r["error"], "runs": _records(r["table"]),
              "optimum": r["optimum"]["solution"].to_dict(),
-             "extrapolated": r["optimum"]["extrapolated"]} for r in ver["rounds"]],
-            "final_round": fin["round"], "accepted": ver["accepted"]},
+             "extrapolated": r["optimum"]["extrapolated"]} for r in cor["rounds"]],
+            "final_round": fin["round"]},
+        "verification": {"seeds": ver["seeds"], "natural": ver["natural"], "stats": ver["stats"],
+                         "runs": _records(ver["table"]), "holds": ver["holds"], "accepted": ver["accepted"],
+                         "goal_percent": cfg.goal_percent, "ci_level": cfg.ci_level},
         "calibrated_bond": {k: v for k, v in _bond_of(res, fin["natural"]).items()},
         "n_runs": res["n_runs"], "runs_per_stage": {k: len(v) for k, v in res["used"].items()},
     }
@@ -678,7 +801,8 @@ def write_parameters(res: dict, path, provenance: dict) -> Path:
     """The calibrated root model (base model + calibrated bond) with its provenance."""
     from model.parameters import save_root_model
     cfg = res["config"]
-    fin = res["verification"]["final"]
+    fin = res["correction"]["final"]
+    ver = res["verification"]
     bond = _bond_of(res, fin["natural"])
     summ = summary_dict(res)
     meta = dict(res["base"].meta)
@@ -686,16 +810,23 @@ def write_parameters(res: dict, path, provenance: dict) -> Path:
         "name": "astragalus_root_calibrated",
         "description": ("Dried Astragalus root, bond model calibrated with our engine by the study's "
                         "procedure (Plackett-Burman -> steepest ascent -> Box-Behnken -> desirability "
-                        "optimum -> verification) against the measured compression test."),
+                        "optimum -> bias correction -> verification on unseen packings) against the "
+                        "measured compression test."),
         "calibrated_from": cfg.base_model,
         "calibration": {
             "command": provenance.get("command"), "git": provenance.get("git"),
             "date_utc": provenance.get("date_utc"), "report": str(Path(cfg.out) / "report.md"),
             "targets_measured": cfg.targets, "targets_simulated": res["targets"],
             "specimen": summ["specimen"], "settings": res["settings"], "code_tag": res["code_tag"],
-            "verification_seeds": res["verification"]["seeds"],
-            "verification": {r: fin["stats"][r] for r in RESPONSES},
-            "accepted": res["verification"]["accepted"],
+            "seed_sets": res["seed_sets"],
+            "design_seeds": res["seed_sets"]["design"],
+            "correction_seeds": res["seed_sets"]["correction"],
+            "correction_rule": res["correction"]["rule"],
+            "correction": {r: fin["stats"][r] for r in RESPONSES},
+            "verification_seeds": ver["seeds"],
+            "verification": {r: ver["stats"][r] for r in RESPONSES},
+            "verification_holds": ver["holds"], "goal_percent": cfg.goal_percent,
+            "accepted": ver["accepted"],
             "levels": summ["levels"], "screening": summ["screening"]["runs"],
             "screening_p_values": summ["screening"]["p_values"],
             "fixed_after_screening": res["pb"]["fixed"], "ascent": summ["ascent"]["steps"],
@@ -783,8 +914,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bbd-seeds", choices=("cycle", "common"), default="cycle",
                     help="packing seeds of the Box-Behnken edge runs: cycle through the centre-point seeds "
                          "(default) or all on --seed")
-    ap.add_argument("--verify-seeds", type=int, default=3, help="verification repeats (default %(default)s)")
-    ap.add_argument("--refine", type=int, default=2, help="bias-corrected verification rounds at most (default %(default)s)")
+    ap.add_argument("--verify-seeds", type=int, default=6,
+                    help="verification packings, used for nothing else (default %(default)s, at least 2)")
+    ap.add_argument("--verification-seed0", type=int, default=None,
+                    help="first verification seed (default: --seed + 100)")
+    ap.add_argument("--correction-seeds", type=int, default=0,
+                    help="packings of the bias-correction rounds (default 0: chosen from the Box-Behnken "
+                         "centre points' scatter so that the goal is reachable, see the report)")
+    ap.add_argument("--max-correction-seeds", type=int, default=12, help="default %(default)s")
+    ap.add_argument("--goal", default="F_R=1.5,L=1.5",
+                    help="percent: the verified mean must lie this close to the target, and its confidence "
+                         "interval contain it (default %(default)s)")
+    ap.add_argument("--refine", type=int, default=2, help="bias-corrected rounds at most (default %(default)s)")
     ap.add_argument("--tol", default="F_R=0.5,L=0.5", help="percent errors that end the refinement (default %(default)s)")
     ap.add_argument("--runner", choices=("compression", "synthetic"), default="compression",
                     help="compression: the engine; synthetic: an analytic stand-in for tests and demos")
@@ -809,6 +950,8 @@ def config_from_args(a) -> CampaignConfig:
         steps_to_target=a.steps_to_target, max_ascent_steps=a.max_ascent_steps,
         ascent_patience=a.ascent_patience, ascent_seeds=a.ascent_seeds,
         centre_points=a.centre_points, bbd_seeds=a.bbd_seeds, verify_seeds=a.verify_seeds, refine=a.refine,
+        verification_seed0=a.verification_seed0, correction_seeds=a.correction_seeds,
+        max_correction_seeds=a.max_correction_seeds, goal_percent=_parse_pairs(a.goal, "--goal"),
         tol_percent=_parse_pairs(a.tol, "--tol"),
         write_params="" if a.no_write_params else a.write_params, figures=not a.no_figures, **spec)
 
@@ -816,8 +959,12 @@ def config_from_args(a) -> CampaignConfig:
 def run_campaign(cfg: CampaignConfig, executor=None, command: str | None = None, log=None) -> dict:
     """Run (or resume) a campaign, write report, summary and parameter file; returns the result."""
     from cosim.calibration.report import write_report
-    if cfg.verify_seeds < 1 or cfg.centre_points < 1:
-        raise CampaignError("--verify-seeds and --centre-points must be at least 1")
+    if cfg.verify_seeds < 2 or cfg.centre_points < 2:
+        raise CampaignError(f"--verify-seeds ({cfg.verify_seeds}) and --centre-points ({cfg.centre_points}) "
+                            "must be at least 2 (a confidence interval and a scatter need two packings)")
+    if not 0 <= cfg.correction_seeds <= 95 or not 1 <= cfg.max_correction_seeds <= 95:
+        raise CampaignError(f"--correction-seeds ({cfg.correction_seeds}) must be in [0, 95] and "
+                            f"--max-correction-seeds ({cfg.max_correction_seeds}) in [1, 95]")
     t0 = time.time()
     started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     own = executor is None
@@ -883,13 +1030,15 @@ def main(argv=None) -> int:
         return 2
     finally:
         signal.signal(signal.SIGTERM, old_term)
-    fin = res["verification"]["final"]["stats"]
+    fin = res["verification"]["stats"]
     print(f"calibrated in {res['n_runs']} runs ({res['provenance']['runs_executed_now']} executed now, "
           f"{res['provenance']['campaign_wall_time_s']:.0f} s)")
     for r in RESPONSES:
         s = fin[r]
-        print(f"  {r}: mean {s['mean']:.4g} {UNITS[r]} (sd {s['sd']:.3g}) vs target "
-              f"{res['targets'][r]:.4g}: error {s['error_percent']:+.2f} %")
+        print(f"  {r}: verification mean {s['mean']:.4g} {UNITS[r]} ({100 * s['ci_level']:g} % CI "
+              f"{s['ci_low']:.4g}-{s['ci_high']:.4g}, sd {s['sd']:.3g}, {s['n']} unseen packings) vs target "
+              f"{res['targets'][r]:.4g}: error {s['error_percent']:+.2f} % -> "
+              f"{'holds' if res['verification']['holds'][r]['holds'] else 'DOES NOT HOLD'}")
     print(f"report: {res['report']}")
     if res["params_path"]:
         print(f"parameters: {res['params_path']}")

@@ -101,24 +101,26 @@ def ascent_error_plot(asc: dict, targets: dict, path) -> Path:
 def verification_plot(res: dict, store, path) -> Path:
     plt = _plt()
     ver = res["verification"]
-    fin = ver["final"]
     T = res["targets"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for key, seed in zip(fin["keys"], ver["seeds"]):
+    for key, seed in zip(ver["keys"], ver["seeds"]):
         c = store.load_curve(key)
         if c:
             ax.plot(c["displacement_mm"], c["force_upper_N"], lw=1.2, label=f"seed {seed}")
-    tab = fin["table"]
+    tab = ver["table"]
     ax.plot(tab["L"], tab["F_R"], "ko", ms=4, label="simulated peaks")
-    s = fin["stats"]
-    ax.errorbar([s["L"]["mean"]], [s["F_R"]["mean"]], xerr=[s["L"]["sd"]], yerr=[s["F_R"]["sd"]],
-                fmt="s", color="tab:green", capsize=4, label="mean +- sd")
+    s = ver["stats"]
+    ax.errorbar([s["L"]["mean"]], [s["F_R"]["mean"]],
+                xerr=[[s["L"]["mean"] - s["L"]["ci_low"]], [s["L"]["ci_high"] - s["L"]["mean"]]],
+                yerr=[[s["F_R"]["mean"] - s["F_R"]["ci_low"]], [s["F_R"]["ci_high"] - s["F_R"]["mean"]]],
+                fmt="s", color="tab:green", capsize=4,
+                label=f"mean, {100 * s['F_R']['ci_level']:g} % confidence interval")
     scaled = T != res["config"].targets
     ax.plot([T["L"]], [T["F_R"]], "*", ms=14, color="tab:red",
             label=f"measured{' (scaled to this specimen)' if scaled else ''}: {T['F_R']:.5g} N at {T['L']:.4g} mm")
     ax.set_xlabel("platen displacement from first contact (mm)")
     ax.set_ylabel("force (N)")
-    ax.set_title(f"Verification at the optimum (round {fin['round']})")
+    ax.set_title(f"Verification on {len(ver['seeds'])} unseen packings")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -137,7 +139,7 @@ def make_figures(res: dict, out: Path, store) -> dict:
                                            title=f"Pareto chart of the screening, {r} (orange +, blue -)")
     figs["ascent"] = ascent_error_plot(res["ascent"], res["targets"], fig_dir / "ascent_error.png")
     srf = res["surface"]
-    hold = res["verification"]["final"]["natural"]
+    hold = res["verification"]["natural"]
     for r, fit in srf["fits"].items():
         for x, y in combinations(srf["chosen"], 2):
             figs[f"contour_{r}_{x}{y}"] = contour_plot(fit, x, y, fig_dir / f"contour_{r}_{x}{y}.png", hold=hold)
@@ -177,20 +179,44 @@ FMT = {"A": ".4g", "B": ".4g", "C": ".4g", "D": ".4g", "E": ".4g", "F_R": ".2f",
        "F_R_linear": ".1f", "L_linear": ".3f", "quasi_static_warnings": "d"}
 
 
+VER_FMT = {"target": ".5g", "mean": ".5g", "sd": ".3g", "ci low": ".5g", "ci high": ".5g",
+           "error of mean %": "+.3f", "goal %": "g"}
+
+
+def _seed_text(seeds) -> str:
+    seeds = list(seeds)
+    if seeds and seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(str(x) for x in seeds)
+
+
+def verification_table(res: dict) -> pd.DataFrame:
+    from cosim.calibration.campaign import RESPONSES, UNITS
+    ver, cfg, T = res["verification"], res["config"], res["targets"]
+    rows = []
+    for r in RESPONSES:
+        s, h = ver["stats"][r], ver["holds"][r]
+        rows.append({"response": f"{r} ({UNITS[r]})", "target": T[r], "mean": s["mean"], "sd": s["sd"],
+                     "ci low": s["ci_low"], "ci high": s["ci_high"], "error of mean %": s["error_percent"],
+                     "goal %": cfg.goal_percent[r], "CI contains target": "yes" if h["ci_contains_target"] else "NO",
+                     "holds": "yes" if h["holds"] else "NO"})
+    return pd.DataFrame(rows)
+
+
 def build_report(res: dict) -> str:
     from cosim.calibration.campaign import FACTORS, RESPONSES, UNITS
     cfg = res["config"]
     lv = res["levels"]
     T = res["targets"]
-    pb, asc, srf, ver = res["pb"], res["ascent"], res["surface"], res["verification"]
-    fin = ver["final"]
+    pb, asc, srf, cor, ver = res["pb"], res["ascent"], res["surface"], res["correction"], res["verification"]
+    fin = cor["final"]
     figs = figure_names(res)
     L = []
     add = L.append
     add("# Calibration of the root's bond model with our engine")
     add("")
     add("The study's procedure (Plackett-Burman screening -> steepest ascent -> Box-Behnken response "
-        "surface -> desirability optimum -> verification), run by `cosim.calibration.campaign` with "
+        "surface -> desirability optimum -> bias correction -> verification on unseen packings), run by `cosim.calibration.campaign` with "
         f"runner `{cfg.runner}` (code `{res['code_tag']}`).")
     add("")
     add("## Summary")
@@ -204,7 +230,7 @@ def build_report(res: dict) -> str:
                                            f"F_R = {T['F_R']:.5g} N, L = {T['L']:.5g} mm") + ".")
     add(f"- Runs: {res['n_runs']} distinct simulations (" + ", ".join(
         f"{k} {len(v)}" for k, v in res["used"].items()) + ").")
-    add("- Calibrated bond parameters (round " + str(fin["round"]) + " of the verification):")
+    add("- Calibrated bond parameters (round " + str(fin["round"]) + " of the bias correction):")
     add("")
     rows = []
     for f in FACTORS:
@@ -214,19 +240,19 @@ def build_report(res: dict) -> str:
                      "status": "Box-Behnken/optimised" if f in srf["chosen"] else "fixed after screening (centre)"})
     add(md_table(pd.DataFrame(rows), {"value": ".6g"}))
     add("")
-    add(f"- Verification over {len(ver['seeds'])} packing seeds {ver['seeds']}:")
+    ss = res["seed_sets"]
+    add("- Packing seeds, three sets kept apart: design (screening, ascent, Box-Behnken) "
+        f"{_seed_text(ss['design'])}; correction (bias-correction rounds) {_seed_text(ss['correction'])}; "
+        f"verification (used for nothing else, run once at the end) {_seed_text(ss['verification'])}.")
+    add(f"- **Verification** over {len(ver['seeds'])} unseen packings, mean and "
+        f"{100 * cfg.ci_level:g} % confidence interval (t); the calibration holds when the interval "
+        "contains the target and the mean is within " + ", ".join(
+            f"{r} {cfg.goal_percent[r]:g} %" for r in RESPONSES) + " of it:")
     add("")
-    vrows = []
-    for r in RESPONSES:
-        s = fin["stats"][r]
-        vrows.append({"response": f"{r} ({UNITS[r]})", "target": T[r], "mean": s["mean"], "sd": s["sd"],
-                      "cv %": s["cv_percent"], "min": s["min"], "max": s["max"],
-                      "error of mean %": s["error_percent"], "acceptance %": cfg.accept_percent[r],
-                      "accepted": "yes" if ver["accepted"][r] else "NO"})
-    add(md_table(pd.DataFrame(vrows), {"target": ".5g", "mean": ".5g", "sd": ".3g", "cv %": ".2f",
-                                      "min": ".5g", "max": ".5g", "error of mean %": "+.3f",
-                                      "acceptance %": "g"}))
+    add(md_table(verification_table(res), VER_FMT))
     add("")
+    add("  Overall: " + ("**the calibration holds.**" if ver["accepted"] else "**the calibration does not hold** "
+                         "(see the table; more correction seeds or another campaign seed)."))
     if res.get("params_path"):
         add(f"- Calibrated root model: `{_rel(res['params_path'], cfg.out)}`.")
     add("")
@@ -331,19 +357,35 @@ def build_report(res: dict) -> str:
     add("")
 
     # ---------------------------------------------------------------- optimum + verification
-    add("## 5. Desirability optimum and verification")
+    add("## 5. Desirability optimum and bias correction (correction seeds)")
     add("")
+    rule = cor["rule"]
     add("Target goals for F_R and L (limits symmetric around each target, wide enough for every "
         "design response), inside the Box-Behnken box; of the solutions with the best desirability "
-        "the one nearest the design centre is taken. Verification on fresh packing seeds "
-        f"{ver['seeds']} (not used in the design). If a mean misses its target by more than "
+        f"the one nearest the design centre is taken. It is run on the correction seeds {cor['seeds']} "
+        "(not used in the design). If a mean misses its target by more than "
         + ", ".join(f"{r} {cfg.tol_percent[r]:g} %" for r in RESPONSES)
-        + f", the next round (at most {cfg.refine} more) aims the surfaces at target - (verified mean - "
-        "prediction), i.e. it corrects the surfaces' bias on these specimens.")
+        + f", the next round (at most {cfg.refine} more) aims the surfaces at target - (correction mean - "
+        "prediction), i.e. it corrects the surfaces' bias on these specimens; the round with the smallest "
+        "combined error of the correction means is the calibration.")
     add("")
-    for rd in ver["rounds"]:
+    add(f"Number of correction seeds: {rule['n']}, {rule['how']}. Rule: the verified mean's error is "
+        "the correction's residual (sd cv/sqrt(n_c)) plus the verification's own noise (cv/sqrt(n_v)), cv "
+        "the centre points' seed-to-seed scatter; n_c is the smallest number with "
+        f"{rule['z']:g} x cv x sqrt(1/n_c + 1/n_v) <= goal, n_v = {rule['n_verify']}, within "
+        f"[{cfg.min_correction_seeds}, {cfg.max_correction_seeds}].")
+    add("")
+    add(md_table(pd.DataFrame([{"response": r, "centre cv %": p["cv_percent"], "goal %": p["goal_percent"],
+                                "n_c needed": p["needed"],
+                                "sd of verified error % (chosen n_c)": p["sd_of_verified_error_percent"],
+                                "P(within goal)": p["probability_within_goal"]}
+                               for r, p in rule["per_response"].items()]),
+                 {"centre cv %": ".2f", "goal %": "g", "sd of verified error % (chosen n_c)": ".2f",
+                  "P(within goal)": ".2f"}))
+    add("")
+    for rd in cor["rounds"]:
         opt = rd["optimum"]
-        add(f"### Round {rd['round']}" + (" (result)" if rd is fin else ""))
+        add(f"### Round {rd['round']}" + (" (the calibration)" if rd is fin else ""))
         add("")
         add("Aim: " + ", ".join(f"{r} = {rd['aim'][r]:.6g}" for r in RESPONSES)
             + f"; solutions with the best desirability: {opt['n_equal']}, coded distance of the chosen "
@@ -362,12 +404,18 @@ def build_report(res: dict) -> str:
         for n in rd["notes"]:
             add(f"- note: {n}")
         add("")
+    add("## 6. Verification on unseen packings (verification seeds)")
+    add("")
+    add(f"The calibrated parameters on the verification seeds {ver['seeds']}, run once after the "
+        "calibration was fixed; nothing above depends on these runs.")
+    add("")
+    add(md_table(_design_cols(ver["table"], [], ("broken_fraction", "quasi_static_warnings")), FMT))
+    add("")
+    add(md_table(verification_table(res), VER_FMT))
+    add("")
     add(f"![verification]({figs['verification']})")
     add("")
-    add("Standard error of the verified means (sd / sqrt(n)): " + ", ".join(
-        f"{r} {fin['stats'][r]['sem']:.3g} {UNITS[r]} ({100 * fin['stats'][r]['sem'] / T[r]:.2f} %)" for r in RESPONSES) + ".")
-    add("")
-    add("## 6. Runs")
+    add("## 7. Runs")
     add("")
     add("Every run is stored in `runs/<sha256 of its inputs>.json` (+ `.curve.npz`) of the output "
         "folder; the inputs hold the full root model, the compression settings, the packing seed and "
@@ -428,5 +476,6 @@ def _write_tables(res, out):
     res["pb"]["table"].to_csv(d / "screening.csv", index=False, float_format="%.10g")
     res["ascent"]["table"].to_csv(d / "ascent.csv", index=False, float_format="%.10g")
     res["surface"]["table"].to_csv(d / "box_behnken.csv", index=False, float_format="%.10g")
-    pd.concat([r["table"].assign(round=r["round"]) for r in res["verification"]["rounds"]]).to_csv(
-        d / "verification.csv", index=False, float_format="%.10g")
+    pd.concat([r["table"].assign(round=r["round"]) for r in res["correction"]["rounds"]]).to_csv(
+        d / "correction.csv", index=False, float_format="%.10g")
+    res["verification"]["table"].to_csv(d / "verification.csv", index=False, float_format="%.10g")

@@ -79,6 +79,21 @@ def _f(x, fmt):
     return format(x, fmt) if isinstance(x, (int, float)) and x == x else "-"
 
 
+def calibration_verification(root) -> dict | None:
+    """The calibrated root model's verification over unseen packings (mean, 95 % interval), or
+    None for a model without one."""
+    cal = (root.meta or {}).get("calibration", {})
+    ver = cal.get("verification")
+    if not ver or "ci_low" not in ver.get("F_R", {}):
+        return None
+    seeds = cal.get("verification_seeds", [])
+    lvl = 100 * ver["F_R"].get("ci_level", 0.95)
+    text = (f"the calibration's verification over {len(seeds)} unseen packings: "
+            f"F_R = {ver['F_R']['mean']:.1f} N ({lvl:g} % CI {ver['F_R']['ci_low']:.1f}-{ver['F_R']['ci_high']:.1f}), "
+            f"L = {ver['L']['mean']:.3f} mm ({lvl:g} % CI {ver['L']['ci_low']:.3f}-{ver['L']['ci_high']:.3f})")
+    return dict(seeds=seeds, text=text, F_R=ver["F_R"], L=ver["L"], holds=cal.get("accepted"))
+
+
 def write_report(out, summary):
     """runs/main/report.md: what make run computed, with its plots, naming the recommended
     rotor speed and its verification in the FMU."""
@@ -88,8 +103,17 @@ def write_report(out, summary):
              "## Virtual compression test (14 x 37.5 mm, r = 0.5 mm)", "",
              "| | simulated | measured | error |", "|---|---|---|---|",
              f"| F_R (N) | {c['F_R_N']:.1f} | 1451.8 | {c['error_F_R']:+.1%} |",
-             f"| L (mm) | {c['L_mm']:.3f} | 4.43 | {c['error_L']:+.1%} |", "",
-             "![force-displacement](compression/force_displacement.png)", ""]
+             f"| L (mm) | {c['L_mm']:.3f} | 4.43 | {c['error_L']:+.1%} |", ""]
+    v = summary.get("calibration_verification")
+    if v:
+        lines[-1:-1] = [
+            f"| F_R (N), calibration's verification, mean of {len(v['seeds'])} unseen packings (95 % CI) | "
+            f"{v['F_R']['mean']:.1f} ({v['F_R']['ci_low']:.1f}-{v['F_R']['ci_high']:.1f}) | 1451.8 | "
+            f"{v['F_R']['error_percent'] / 100:+.1%} |",
+            f"| L (mm), same | {v['L']['mean']:.3f} ({v['L']['ci_low']:.3f}-{v['L']['ci_high']:.3f}) | 4.43 | "
+            f"{v['L']['error_percent'] / 100:+.1%} |"]
+    lines += ["The first rows are this run: one packing (seed 0).", "",
+              "![force-displacement](compression/force_displacement.png)", ""]
     m = summary.get("mill")
     if m:
         f = m["final"]
@@ -161,14 +185,12 @@ def main(argv=None):
     print(f"   L   = {res.L_mm:.3f} mm (measured {MEASURED['L_mm']}, error {eL:+.2%})")
     print(f"   {res.n_particles} spheres, {res.n_bonds} bonds, {res.broken_bonds} broken, "
           f"{time.time() - t:.0f} s; curve, plot and VTK in {out / 'compression'}")
-    ver = (root.meta or {}).get("calibration", {}).get("verification")
-    if ver:  # one packing (seed 0) against the calibration's mean over several packings
-        print(f"   (one packing; the calibration's verification over "
-              f"{len(root.meta['calibration']['verification_seeds'])} packings: F_R = "
-              f"{ver['F_R']['mean']:.1f} +- {ver['F_R']['sd']:.1f} N, L = {ver['L']['mean']:.3f} "
-              f"+- {ver['L']['sd']:.3f} mm)")
     summary = dict(root_model=root.name, compression=dict(F_R_N=res.F_R_N, L_mm=res.L_mm,
                                                           error_F_R=eF, error_L=eL))
+    ver = calibration_verification(root)
+    if ver:  # one packing (seed 0) against the calibration's mean over its unseen packings
+        print(f"   (one packing, seed 0; {ver['text']})")
+        summary["calibration_verification"] = ver
     if not a.skip_mill:
         from cosim.studies import mill_sweep
         print("2/3 hammer mill: short batch run at 2840 r/min with the same root ...")

@@ -49,13 +49,34 @@ def test_procedure(serial):
     for fit in srf["fits"].values():
         assert fit.model_type == "quadratic"
         assert {"Lack of Fit", "Pure Error"} <= set(fit.anova.index) and fit.anova.loc["Pure Error", "df"] == 4
+    # three seed sets, kept apart
+    ss = res["seed_sets"]
+    assert ss["design"] == [0, 1, 2, 3, 4]
+    assert ss["verification"] == [100, 101, 102, 103, 104, 105]
+    assert ss["correction"] == list(range(5, 5 + len(ss["correction"])))
+    assert 3 <= len(ss["correction"]) <= 12 and res["correction"]["rule"]["n"] == len(ss["correction"])
+    assert not (set(ss["design"]) | set(ss["correction"])) & set(ss["verification"])
+    cor = res["correction"]
+    assert all(set(rd["table"]["seed"]) == set(ss["correction"]) for rd in cor["rounds"])
+    assert cor["final"]["error"] == min(rd["error"] for rd in cor["rounds"])
+    # the rule: the chosen n_c meets z cv sqrt(1/n_c + 1/n_v) <= goal where that is possible
+    for r, p in cor["rule"]["per_response"].items():
+        if p["needed"] <= 12:
+            assert p["cv_percent"] * (1 / cor["rule"]["n"] + 1 / 6) ** 0.5 <= p["goal_percent"] + 1e-12
     ver = res["verification"]
-    assert ver["seeds"] == [5, 6, 7]
+    assert list(ver["table"]["seed"]) == ss["verification"]
+    assert ver["natural"] == cor["final"]["natural"]
     for r in ("F_R", "L"):
-        s = ver["final"]["stats"][r]
-        assert abs(s["error_percent"]) <= cfg(out).accept_percent[r]
-        assert s["sd"] > 0 and s["min"] <= s["mean"] <= s["max"]
-    assert all(ver["accepted"].values())
+        s = ver["stats"][r]
+        assert s["n"] == 6 and s["sd"] > 0 and s["min"] <= s["mean"] <= s["max"]
+        assert s["ci_low"] < s["mean"] < s["ci_high"]
+        # a t interval: 2.571 sem either side for 5 degrees of freedom
+        assert s["ci_high"] - s["mean"] == pytest.approx(2.5706 * s["sd"] / 6 ** 0.5, rel=1e-4)
+        h = ver["holds"][r]
+        assert h["ci_contains_target"] == (s["ci_low"] <= T[r] <= s["ci_high"])
+        assert h["mean_within_goal"] == (abs(s["error_percent"]) <= 1.5)
+        assert h["holds"] == (h["ci_contains_target"] and h["mean_within_goal"])
+    assert ver["accepted"] == all(h["holds"] for h in ver["holds"].values())
     # run accounting
     used = [k for v in res["used"].values() for k in v]
     assert res["n_runs"] == len(set(used)) and set(used) <= set(RunStore(out).keys())
@@ -71,20 +92,24 @@ def test_outputs(serial):
     cal = m.meta["calibration"]
     assert cal["targets_measured"] == {"F_R": 1451.8, "L": 4.43}
     assert cal["git"]["commit"] and cal["date_utc"] and len(cal["screening"]) == 12
-    assert cal["verification"]["F_R"]["mean"] == res["verification"]["final"]["stats"]["F_R"]["mean"]
-    fin = res["verification"]["final"]["natural"]
+    assert cal["verification"]["F_R"]["mean"] == res["verification"]["stats"]["F_R"]["mean"]
+    assert cal["verification"]["L"]["ci_high"] == res["verification"]["stats"]["L"]["ci_high"]
+    assert cal["verification_seeds"] == res["seed_sets"]["verification"] == cal["seed_sets"]["verification"]
+    assert cal["correction_seeds"] == res["seed_sets"]["correction"]
+    assert cal["design_seeds"] == res["seed_sets"]["design"]
+    fin = res["correction"]["final"]["natural"]
     assert m.bond["bond_radius_m"] == pytest.approx(fin["E"] * 1e-3)
     assert m.materials == load_root_model("astragalus_root_base").materials
     summ = json.loads((out / "campaign.json").read_text())
-    assert summ["n_runs"] == res["n_runs"] and summ["verification"]["final_round"] == res["verification"]["final"]["round"]
+    assert summ["n_runs"] == res["n_runs"] and summ["correction"]["final_round"] == res["correction"]["final"]["round"]
     text = (out / "report.md").read_text()
     for h in ("## 1. Screening levels", "## 2. Plackett-Burman", "## 3. Steepest ascent", "## 4. Box-Behnken",
-              "## 5. Desirability", "Lack of Fit", "Pure Error", "figures/pareto_F_R.png",
+              "## 5. Desirability", "## 6. Verification on unseen packings", "Lack of Fit", "Pure Error", "figures/pareto_F_R.png",
               "figures/ascent_error.png", "figures/verification.png", "figures/contour_F_R_"):
         assert h in text, h
     assert PROVENANCE_BEGIN in text and PROVENANCE_BEGIN not in report_body(text)
     assert "OUT/astragalus_root_calibrated.json" in report_body(text)
-    for t in ("screening", "ascent", "box_behnken", "verification"):
+    for t in ("screening", "ascent", "box_behnken", "correction", "verification"):
         assert (out / "tables" / f"{t}.csv").is_file()
 
 
@@ -130,3 +155,51 @@ def test_cli_with_scheduler_address(serial, tmp_path, capsys):
     assert "report:" in capsys.readouterr().out
     assert "dask.distributed at tcp://" in (tmp_path / "report.md").read_text()
     _same(out, tmp_path)
+
+
+class _ShiftVerification:
+    """An executor that returns other responses for the verification seeds (and only those)."""
+
+    def __init__(self, inner, seeds, factor):
+        self.inner, self.seeds, self.factor = inner, set(seeds), factor
+        self.slots = getattr(inner, "slots", 1)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def run(self, items, store, desc=""):
+        recs = self.inner.run(items, store, desc=desc)
+        out = []
+        for item, rec in zip(items, recs):
+            if int(item["seed"]) in self.seeds:
+                rec = dict(rec, result=dict(rec["result"], F_R=rec["result"]["F_R"] * self.factor,
+                                            L=rec["result"]["L"] / self.factor))
+            out.append(rec)
+        return out
+
+
+def test_verification_seeds_never_enter_a_fit(serial, tmp_path):
+    """What the verification runs return changes the reported verification and nothing else."""
+    out, res = serial
+    ver_seeds = res["seed_sets"]["verification"]
+    ex = _ShiftVerification(SerialExecutor(progress=False), ver_seeds, 1.1)
+    res2 = cp.run_campaign(cfg(tmp_path), ex, command="test", log=lambda m: None)
+    assert res2["correction"]["final"]["natural"] == res["correction"]["final"]["natural"]
+    assert res2["surface"]["table"][["F_R", "L"]].equals(res["surface"]["table"][["F_R", "L"]])
+    for a, b in zip(res["correction"]["rounds"], res2["correction"]["rounds"]):
+        assert a["stats"] == b["stats"] and a["natural"] == b["natural"]
+    assert res2["seed_sets"] == res["seed_sets"]
+    for r, f in (("F_R", 1.1), ("L", 1 / 1.1)):
+        assert res2["verification"]["stats"][r]["mean"] == pytest.approx(f * res["verification"]["stats"][r]["mean"])
+    from model.parameters import load_root_model
+    a = load_root_model(out / "astragalus_root_calibrated.json")
+    b = load_root_model(tmp_path / "astragalus_root_calibrated.json")
+    assert a.bond == b.bond
+    assert b.meta["calibration"]["verification"]["F_R"]["mean"] != a.meta["calibration"]["verification"]["F_R"]["mean"]
+    # and the shifted verification is what the report says
+    assert f"{res2['verification']['stats']['F_R']['mean']:.5g}" in (tmp_path / "report.md").read_text()
+
+
+def test_seed_sets_must_not_overlap(tmp_path):
+    with pytest.raises(cp.CampaignError, match="verification seeds .* overlap"):
+        cp.run_campaign(cfg(tmp_path, verification_seed0=3), SerialExecutor(progress=False), log=lambda m: None)
