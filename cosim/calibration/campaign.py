@@ -42,8 +42,9 @@ runs, without a person in the loop:
    (sd cv/sqrt(n_c)) plus the verification's own noise (cv/sqrt(n_v)), cv the seed-to-seed
    scatter of the Box-Behnken centre points; n_c is the smallest number with
    ``reach_z x cv x sqrt(1/n_c + 1/n_v) <= goal`` (1 x, 1.5 %) for both responses, within
-   [``min_correction_seeds``, ``max_correction_seeds``] = [3, 12]; the report states the
-   resulting probability of meeting the goal.
+   [``min_correction_seeds``, ``max_correction_seeds``] = [3, 12]; where even n_c -> inf
+   cannot meet it (cv / sqrt(n_v) > goal / z), n_c = n_v: more correction seeds then buy
+   little. The report states the resulting probability of meeting the goal.
 5. **Verification** on ``verify_seeds`` (6) packings used for nothing else (from
    ``verification_seed0``, default ``seed + 100``), run once, at the end: the reported result
    is their mean with its ``ci_level`` (95 %) t-interval. The calibration *holds* when, for F_R
@@ -639,10 +640,19 @@ class Campaign:
             n, how = int(cfg.correction_seeds), "given (--correction-seeds)"
         else:
             need = max(p["needed"] for p in per.values())
-            n = int(min(max(need, cfg.min_correction_seeds), cfg.max_correction_seeds))
-            how = ("chosen from the Box-Behnken centre points' scatter" if need <= cfg.max_correction_seeds else
-                   f"capped at --max-correction-seeds {cfg.max_correction_seeds}: the design scatter asks for "
-                   + ("more than the verification's own noise allows" if math.isinf(need) else f"{need}"))
+            if math.isinf(need):
+                # the verification's own noise (cv / sqrt(n_v)) alone exceeds goal / z: no number
+                # of correction seeds reaches the goal, and beyond n_v they buy little (the
+                # verified error's sd falls from cv sqrt(2 / n_v) only to cv sqrt(1 / n_v))
+                n = int(min(max(n_v, cfg.min_correction_seeds), cfg.max_correction_seeds))
+                how = ("as many as verification seeds: at the scatter the design runs measure, the "
+                       "verification's own noise alone exceeds the goal, so no number of correction "
+                       "seeds reaches it with the rule's confidence (see P below)")
+            else:
+                n = int(min(max(need, cfg.min_correction_seeds), cfg.max_correction_seeds))
+                how = ("chosen from the Box-Behnken centre points' scatter" if need <= cfg.max_correction_seeds
+                       else f"capped at --max-correction-seeds {cfg.max_correction_seeds} (the rule asks "
+                            f"for {need})")
         for r, p in per.items():
             sd = p["cv_percent"] * math.sqrt(1.0 / n + 1.0 / n_v)
             p["sd_of_verified_error_percent"] = sd

@@ -203,3 +203,18 @@ def test_verification_seeds_never_enter_a_fit(serial, tmp_path):
 def test_seed_sets_must_not_overlap(tmp_path):
     with pytest.raises(cp.CampaignError, match="verification seeds .* overlap"):
         cp.run_campaign(cfg(tmp_path, verification_seed0=3), SerialExecutor(progress=False), log=lambda m: None)
+
+
+@pytest.mark.parametrize("cv, n_expected", [((1.0, 1.0), 3), ((2.0, 2.4), 5), ((2.0, 3.0), 12),
+                                             ((3.2, 3.9), 6)])
+def test_number_of_correction_seeds_follows_the_design_scatter(tmp_path, cv, n_expected):
+    """n_c: the smallest number with z cv sqrt(1/n_c + 1/n_v) <= goal (at least 3, at most 12);
+    where no n_c can reach it (cv / sqrt(n_v) > goal), as many as verification seeds."""
+    camp = cp.Campaign(cfg(tmp_path), SerialExecutor(progress=False), log=lambda m: None)
+    srf = {"scatter": {"F_R": {"cv_percent": cv[0]}, "L": {"cv_percent": cv[1]}}}
+    rule = camp.correction_count(srf)
+    assert rule["n"] == n_expected
+    for r, p in rule["per_response"].items():
+        sd = p["cv_percent"] * (1 / rule["n"] + 1 / 6) ** 0.5
+        assert p["sd_of_verified_error_percent"] == pytest.approx(sd)
+        assert 0 < p["probability_within_goal"] <= 1
