@@ -34,14 +34,18 @@ runs, without a person in the loop:
    target) inside the Box-Behnken box (widened to +-``opt_extrapolate`` = 1.5 coded units only
    when the surfaces cannot reach the aim inside it); of the solutions with the best
    desirability, the one nearest the design centre (the best-supported prediction).
-   **Bias correction** on the *correction seeds*: the optimum is run on them; if a mean misses
-   its target by more than ``tol`` (0.5 %), up to ``refine`` (2) more rounds aim the surfaces
-   at target - (mean - prediction) and run the new optimum on the same seeds. The round with
-   the smallest combined error of the means is the calibration. How many correction seeds
-   (``correction_seeds`` 0 = auto): the verified mean's error is the correction's residual
-   (sd cv/sqrt(n_c)) plus the verification's own noise (cv/sqrt(n_v)), cv the seed-to-seed
-   scatter of the Box-Behnken centre points; n_c is the smallest number with
-   ``reach_z x cv x sqrt(1/n_c + 1/n_v) <= goal`` (1 x, 1.5 %) for both responses, within
+   **Bias correction** on the *correction seeds*: the optimum is run on them; unless both
+   means are within ``tol`` (0.5 %), up to ``refine`` (2) more rounds aim the surfaces at
+   target - the mean bias (mean - prediction) of all rounds so far, and after the last round
+   the calibration is the optimum at that pooled aim. (A brittle specimen's response jitters
+   with the parameters as well as with the packing, by ~4 % a run here, so each round's bias
+   is a noisy estimate of the same surface bias: pooling averages that noise away, where
+   re-aiming at the latest round's bias, or keeping the round that happened to land nearest
+   the target, chases it.) How many correction seeds (``correction_seeds`` 0 = auto): the
+   verified mean's error is the pooled bias's error (sd cv/sqrt(n_c R), R = refine + 1
+   rounds) plus the verification's own noise (cv/sqrt(n_v)), cv the seed-to-seed scatter of
+   the Box-Behnken centre points; n_c is the smallest number with
+   ``reach_z x cv x sqrt(1/(n_c R) + 1/n_v) <= goal`` (1 x, 1.5 %) for both responses, within
    [``min_correction_seeds``, ``max_correction_seeds``] = [3, 12]; where even n_c -> inf
    cannot meet it (cv / sqrt(n_v) > goal / z), n_c = n_v: more correction seeds then buy
    little. The report states the resulting probability of meeting the goal.
@@ -627,13 +631,14 @@ class Campaign:
         """How many correction seeds, from the scatter the design runs measure (module doc)."""
         cfg = self.cfg
         n_v = int(cfg.verify_seeds)
+        n_r = int(cfg.refine) + 1  # rounds whose biases are pooled (at most)
         z = float(cfg.reach_z)
         per = {}
         for r in RESPONSES:
             cv = float(srf["scatter"].get(r, {}).get("cv_percent", float("nan"))) if srf["scatter"] else float("nan")
             g = float(cfg.goal_percent[r])
             room = (g / (z * cv)) ** 2 - 1.0 / n_v if cv > 0 else float("inf")
-            need = math.ceil(1.0 / room - 1e-9) if room > 0 and math.isfinite(room) else (
+            need = math.ceil(1.0 / (room * n_r) - 1e-9) if room > 0 and math.isfinite(room) else (
                 1 if math.isinf(room) else math.inf)
             per[r] = dict(cv_percent=cv, goal_percent=g, needed=need)
         if cfg.correction_seeds > 0:
@@ -654,11 +659,11 @@ class Campaign:
                        else f"capped at --max-correction-seeds {cfg.max_correction_seeds} (the rule asks "
                             f"for {need})")
         for r, p in per.items():
-            sd = p["cv_percent"] * math.sqrt(1.0 / n + 1.0 / n_v)
+            sd = p["cv_percent"] * math.sqrt(1.0 / (n * n_r) + 1.0 / n_v)
             p["sd_of_verified_error_percent"] = sd
             p["probability_within_goal"] = (math.erf(p["goal_percent"] / (sd * math.sqrt(2.0)))
                                             if sd > 0 else 1.0)
-        return dict(n=n, how=how, z=z, n_verify=n_v, per_response=per)
+        return dict(n=n, how=how, z=z, n_verify=n_v, rounds=n_r, per_response=per)
 
     def _stats(self, table: pd.DataFrame, opt: dict | None) -> dict:
         from scipy import stats as st
@@ -681,19 +686,25 @@ class Campaign:
 
     def correction(self, srf: dict) -> dict:
         """Desirability optimum, run on the correction seeds; up to ``refine`` bias-corrected
-        rounds (the aim shifted by the correction seeds' mean - prediction). The round with the
-        smallest combined error of the correction means is the calibration."""
+        rounds. Each round's bias (correction mean - surface prediction) is a noisy estimate of
+        the same surface bias (a brittle specimen's response jitters with the parameters too),
+        so the next aim is target - the mean bias of all rounds so far (pooled: its noise falls
+        with every round), and after the last round the calibration is the optimum at that
+        pooled aim. A round whose mean meets ``tol`` on every response ends the correction and
+        is the calibration."""
         cfg = self.cfg
         rule = self.correction_count(srf)
         seeds = self.correction_seed_list(rule["n"])
         T = self.targets
         rounds = []
         aim = dict(T)
+        final = None
         for j in range(cfg.refine + 1):
             opt = self.optimum(srf, aim)
             x = opt["natural"]
             if rounds and all(math.isclose(x[f], rounds[-1]["natural"][f], rel_tol=1e-7) for f in FACTORS):
                 rounds[-1]["notes"].append("the corrected optimum did not move; refinement stopped")
+                final = rounds[-1]
                 break
             self.log(f"[4/5] correction round {j + 1}: optimum "
                      + ", ".join(f"{f} = {x[f]:.5g}" for f in FACTORS) + f" on correction seeds {seeds}")
@@ -702,14 +713,24 @@ class Campaign:
             table = self._table([x] * len(seeds), recs, seeds)
             stats = self._stats(table, opt)
             err = combined_error(stats["F_R"]["mean"], stats["L"]["mean"], T)
-            rounds.append(dict(round=j + 1, aim=dict(aim), natural=x, optimum=opt, table=table,
-                               stats=stats, error=err, keys=[r["key"] for r in recs], notes=[]))
+            rounds.append(dict(round=j + 1, kind="round", aim=dict(aim), natural=x, optimum=opt,
+                               table=table, stats=stats, error=err, keys=[r["key"] for r in recs],
+                               bias={r: stats[r]["mean"] - stats[r]["predicted"] for r in RESPONSES},
+                               notes=[]))
             if all(abs(stats[r]["error_percent"]) <= cfg.tol_percent[r] for r in RESPONSES):
+                rounds[-1]["notes"].append("within the tolerance: the correction ends here")
+                final = rounds[-1]
                 break
-            # bias correction: aim the surface at T - (correction mean - prediction)
-            aim = {r: T[r] - (stats[r]["mean"] - stats[r]["predicted"]) for r in RESPONSES}
-        best = min(range(len(rounds)), key=lambda i: (round(rounds[i]["error"], 12), i))
-        return dict(seeds=seeds, rule=rule, rounds=rounds, best=best, final=rounds[best])
+            # pooled bias correction: aim the surface at T - (mean bias of the rounds so far)
+            aim = {r: T[r] - float(np.mean([rd["bias"][r] for rd in rounds])) for r in RESPONSES}
+        pooled = {r: float(np.mean([rd["bias"][r] for rd in rounds])) for r in RESPONSES}
+        if final is None:
+            opt = self.optimum(srf, aim)
+            final = dict(round=len(rounds) + 1, kind="pooled", aim=dict(aim), natural=opt["natural"],
+                         optimum=opt, table=None, stats=None, error=None, keys=[], bias=None,
+                         notes=[f"the optimum at target - the mean bias of the {len(rounds)} rounds "
+                                "(not run on the correction seeds; the verification runs it)"])
+        return dict(seeds=seeds, rule=rule, rounds=rounds, final=final, pooled_bias=pooled)
 
     def verification(self, cor: dict) -> dict:
         """The calibrated parameters on the verification seeds, once, at the end: the reported
@@ -793,7 +814,9 @@ def summary_dict(res: dict) -> dict:
              "error": r["error"], "runs": _records(r["table"]),
              "optimum": r["optimum"]["solution"].to_dict(),
              "extrapolated": r["optimum"]["extrapolated"]} for r in cor["rounds"]],
-            "final_round": fin["round"]},
+            "final_round": fin["round"], "final_kind": fin["kind"], "final_natural": fin["natural"],
+            "final_aim": fin["aim"], "pooled_bias": cor["pooled_bias"],
+            "final_predicted": {r: float(fin["optimum"]["solution"].predicted[r]) for r in RESPONSES}},
         "verification": {"seeds": ver["seeds"], "natural": ver["natural"], "stats": ver["stats"],
                          "runs": _records(ver["table"]), "holds": ver["holds"], "accepted": ver["accepted"],
                          "goal_percent": cfg.goal_percent, "ci_level": cfg.ci_level},
@@ -832,7 +855,8 @@ def write_parameters(res: dict, path, provenance: dict) -> Path:
             "design_seeds": res["seed_sets"]["design"],
             "correction_seeds": res["seed_sets"]["correction"],
             "correction_rule": res["correction"]["rule"],
-            "correction": {r: fin["stats"][r] for r in RESPONSES},
+            "correction_rounds": [{r: rd["stats"][r] for r in RESPONSES} for rd in res["correction"]["rounds"]],
+            "correction_pooled_bias": res["correction"]["pooled_bias"], "correction_final": fin["kind"],
             "verification_seeds": ver["seeds"],
             "verification": {r: ver["stats"][r] for r in RESPONSES},
             "verification_holds": ver["holds"], "goal_percent": cfg.goal_percent,

@@ -230,7 +230,8 @@ def build_report(res: dict) -> str:
                                            f"F_R = {T['F_R']:.5g} N, L = {T['L']:.5g} mm") + ".")
     add(f"- Runs: {res['n_runs']} distinct simulations (" + ", ".join(
         f"{k} {len(v)}" for k, v in res["used"].items()) + ").")
-    add("- Calibrated bond parameters (round " + str(fin["round"]) + " of the bias correction):")
+    add("- Calibrated bond parameters (" + (f"round {fin['round']} of the bias correction" if fin["kind"] == "round"
+        else f"the optimum at the pooled bias of the {len(cor['rounds'])} correction rounds") + "):")
     add("")
     rows = []
     for f in FACTORS:
@@ -365,15 +366,16 @@ def build_report(res: dict) -> str:
         f"the one nearest the design centre is taken. It is run on the correction seeds {cor['seeds']} "
         "(not used in the design). If a mean misses its target by more than "
         + ", ".join(f"{r} {cfg.tol_percent[r]:g} %" for r in RESPONSES)
-        + f", the next round (at most {cfg.refine} more) aims the surfaces at target - (correction mean - "
-        "prediction), i.e. it corrects the surfaces' bias on these specimens; the round with the smallest "
-        "combined error of the correction means is the calibration.")
+        + f", the next round (at most {cfg.refine} more) aims the surfaces at target - the mean bias "
+        "(correction mean - prediction) of all rounds so far; after the last round the calibration is the "
+        "optimum at that pooled aim (each round's bias is a noisy estimate of the same surface bias: a brittle "
+        "specimen's response jitters with the parameters as well as with the packing).")
     add("")
     add(f"Number of correction seeds: {rule['n']}, {rule['how']}. Rule: the verified mean's error is "
-        "the correction's residual (sd cv/sqrt(n_c)) plus the verification's own noise (cv/sqrt(n_v)), cv "
-        "the centre points' seed-to-seed scatter; n_c is the smallest number with "
-        f"{rule['z']:g} x cv x sqrt(1/n_c + 1/n_v) <= goal, n_v = {rule['n_verify']}, within "
-        f"[{cfg.min_correction_seeds}, {cfg.max_correction_seeds}].")
+        "the pooled bias's error (sd cv/sqrt(n_c R), R rounds) plus the verification's own noise "
+        "(cv/sqrt(n_v)), cv the centre points' seed-to-seed scatter; n_c is the smallest number with "
+        f"{rule['z']:g} x cv x sqrt(1/(n_c R) + 1/n_v) <= goal, R = {rule['rounds']}, n_v = {rule['n_verify']}, "
+        f"within [{cfg.min_correction_seeds}, {cfg.max_correction_seeds}]; where no n_c can reach it, n_c = n_v.")
     add("")
     add(md_table(pd.DataFrame([{"response": r, "centre cv %": p["cv_percent"], "goal %": p["goal_percent"],
                                 "n_c needed": p["needed"],
@@ -403,6 +405,14 @@ def build_report(res: dict) -> str:
                        for r in RESPONSES) + f"; combined error {rd['error']:.5f}.")
         for n in rd["notes"]:
             add(f"- note: {n}")
+        add("")
+    if fin["kind"] == "pooled":
+        add("### The calibration: the optimum at the pooled bias")
+        add("")
+        add("Mean bias of the rounds: " + ", ".join(f"{r} {cor['pooled_bias'][r]:+.5g} {UNITS[r]}" for r in RESPONSES)
+            + "; aim: " + ", ".join(f"{r} = {fin['aim'][r]:.6g}" for r in RESPONSES) + "; optimum: "
+            + ", ".join(f"{f} = {fin['natural'][f]:.6g}" for f in FACTORS) + " (predicted "
+            + ", ".join(f"{r} {fin['optimum']['solution'].predicted[r]:.5g}" for r in RESPONSES) + ").")
         add("")
     add("## 6. Verification on unseen packings (verification seeds)")
     add("")

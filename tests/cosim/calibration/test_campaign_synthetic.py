@@ -58,11 +58,27 @@ def test_procedure(serial):
     assert not (set(ss["design"]) | set(ss["correction"])) & set(ss["verification"])
     cor = res["correction"]
     assert all(set(rd["table"]["seed"]) == set(ss["correction"]) for rd in cor["rounds"])
-    assert cor["final"]["error"] == min(rd["error"] for rd in cor["rounds"])
-    # the rule: the chosen n_c meets z cv sqrt(1/n_c + 1/n_v) <= goal where that is possible
+    # pooled bias correction: each aim is the target less the mean bias of the rounds before
+    T = res["targets"]
+    for k, rd in enumerate(cor["rounds"]):
+        for r in ("F_R", "L"):
+            assert rd["bias"][r] == pytest.approx(rd["stats"][r]["mean"] - rd["stats"][r]["predicted"])
+            if k:
+                pooled = sum(q["bias"][r] for q in cor["rounds"][:k]) / k
+                assert rd["aim"][r] == pytest.approx(T[r] - pooled)
+    fin = cor["final"]
+    if fin["kind"] == "pooled":
+        n = len(cor["rounds"])
+        assert n == cfg(out).refine + 1 and fin["round"] == n + 1
+        for r in ("F_R", "L"):
+            assert fin["aim"][r] == pytest.approx(T[r] - sum(q["bias"][r] for q in cor["rounds"]) / n)
+    else:
+        assert all(abs(fin["stats"][r]["error_percent"]) <= 0.5 for r in ("F_R", "L"))
+    # the rule: the chosen n_c meets z cv sqrt(1/(n_c R) + 1/n_v) <= goal where that is possible
+    R = cor["rule"]["rounds"]
     for r, p in cor["rule"]["per_response"].items():
         if p["needed"] <= 12:
-            assert p["cv_percent"] * (1 / cor["rule"]["n"] + 1 / 6) ** 0.5 <= p["goal_percent"] + 1e-12
+            assert p["cv_percent"] * (1 / (cor["rule"]["n"] * R) + 1 / 6) ** 0.5 <= p["goal_percent"] + 1e-12
     ver = res["verification"]
     assert list(ver["table"]["seed"]) == ss["verification"]
     assert ver["natural"] == cor["final"]["natural"]
@@ -188,6 +204,7 @@ def test_verification_seeds_never_enter_a_fit(serial, tmp_path):
     assert res2["surface"]["table"][["F_R", "L"]].equals(res["surface"]["table"][["F_R", "L"]])
     for a, b in zip(res["correction"]["rounds"], res2["correction"]["rounds"]):
         assert a["stats"] == b["stats"] and a["natural"] == b["natural"]
+    assert res2["correction"]["pooled_bias"] == res["correction"]["pooled_bias"]
     assert res2["seed_sets"] == res["seed_sets"]
     for r, f in (("F_R", 1.1), ("L", 1 / 1.1)):
         assert res2["verification"]["stats"][r]["mean"] == pytest.approx(f * res["verification"]["stats"][r]["mean"])
@@ -205,16 +222,16 @@ def test_seed_sets_must_not_overlap(tmp_path):
         cp.run_campaign(cfg(tmp_path, verification_seed0=3), SerialExecutor(progress=False), log=lambda m: None)
 
 
-@pytest.mark.parametrize("cv, n_expected", [((1.0, 1.0), 3), ((2.0, 2.4), 5), ((2.0, 3.0), 12),
-                                             ((3.2, 3.9), 6)])
+@pytest.mark.parametrize("cv, n_expected", [((1.0, 1.0), 3), ((2.0, 2.4), 3), ((2.0, 3.0), 4),
+                                             ((2.0, 3.4), 12), ((3.2, 3.9), 6)])
 def test_number_of_correction_seeds_follows_the_design_scatter(tmp_path, cv, n_expected):
-    """n_c: the smallest number with z cv sqrt(1/n_c + 1/n_v) <= goal (at least 3, at most 12);
+    """n_c: the smallest number with z cv sqrt(1/(n_c R) + 1/n_v) <= goal (at least 3, at most 12);
     where no n_c can reach it (cv / sqrt(n_v) > goal), as many as verification seeds."""
     camp = cp.Campaign(cfg(tmp_path), SerialExecutor(progress=False), log=lambda m: None)
     srf = {"scatter": {"F_R": {"cv_percent": cv[0]}, "L": {"cv_percent": cv[1]}}}
     rule = camp.correction_count(srf)
     assert rule["n"] == n_expected
     for r, p in rule["per_response"].items():
-        sd = p["cv_percent"] * (1 / rule["n"] + 1 / 6) ** 0.5
+        sd = p["cv_percent"] * (1 / (rule["n"] * rule["rounds"]) + 1 / 6) ** 0.5
         assert p["sd_of_verified_error_percent"] == pytest.approx(sd)
         assert 0 < p["probability_within_goal"] <= 1
