@@ -131,6 +131,13 @@ PARAMETERS = [
     ("segment_pool", "Integer", "", 1, 200, 10,
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
+    ("time_step_fraction", "Real", "", 0.01, 0.5, 0.3,
+     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (the engine's "
+     "conservative default is 0.15; the mill's 0.3 is checked against it in the README)"),
+    ("rotational_inertia_scale", "Real", "", 0.0, 100.0, 0.0,
+     "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
+     "rotational time-step limit); 0: automatic, rotation limits the step no more than "
+     "translation; 1: none"),
 ]
 GEOMETRY_KEYS = {"hammer_count": "rotor.hammer_count", "hammer_length_m": "rotor.hammer_length_m",
                  "tip_clearance_m": "rotor.tip_clearance_m", "chamber_width_m": "chamber.width_m",
@@ -469,7 +476,10 @@ def build_mill(values, log=None):
                      max_rotor_speed_rpm=float(v["max_rotor_speed_rpm"]),
                      element_radius_m=float(v["element_radius_m"]), seed=int(v["packing_seed"]),
                      threads=int(v["threads"]) or None, duration_s=math.inf,
-                     output_every_s=1.0, geometry_changes=changes)
+                     output_every_s=1.0, geometry_changes=changes,
+                     time_step_fraction=float(v["time_step_fraction"]),
+                     rotational_inertia_scale=(float(v["rotational_inertia_scale"])
+                                               if float(v["rotational_inertia_scale"]) > 0 else "auto"))
     return HammerMill(root, s, log=log)
 
 

@@ -70,6 +70,9 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
     wall = time.time() - t
     steps = sim.step - s0
     n = float(np.mean(n_act))
+    from model.engine.profile import format_profile, profile_steps
+    prof = profile_steps(sim, 300)
+    print(format_profile(prof), file=sys.stderr, flush=True)
     return dict(case="mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
@@ -77,6 +80,11 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
                 dt_governed_by=min((v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
                 element_radius_m=mill.r_el, simulated_s=round(sim.time_s - t_sim0, 6),
                 real_time_factor=round(wall / (sim.time_s - t_sim0), 1),
+                time_step_fraction=sim.bond_fraction, rotational_inertia_scale=round(mill.inertia_scale, 4),
+                profile_us_per_step={k: round(1e6 * v, 2) for k, v in prof.items()
+                                     if k.endswith("_s") or k in ("kick_drift", "move_walls", "neighbour_check",
+                                                                   "neighbour_rebuild", "pairs", "bonds",
+                                                                   "gather_walls_kick", "wall_sums")},
                 load_average_1min=round(os.getloadavg()[0], 2))
 
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from model.engine.geometry_kernels import sphere_wall_contacts
+from model.engine.geometry_kernels import sphere_wall_contacts, to_body
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
 from model.laws.parallel_bond import (SPIN_SERIES_MAX, bond_energy, bond_stresses, carry_half,
@@ -550,6 +550,77 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                         btj[b3 + r] = 0.0
 
 
+# Wall culling. At every neighbour-list rebuild each particle gets a bit mask of the walls
+# it could touch before the next rebuild (it moves less than half the skin until then):
+# every wall that is not culled, and a static wall only where the particle is within its
+# radius + skin of it (planes and cylinders: their exact distance, openings ignored;
+# meshes: the triangles' box, which their cell grid already holds). A wall that moved since
+# that rebuild (its origin or rotation differ from ``wall_ref``) is tested for every
+# particle. Culling only skips walls that cannot be touched, so results are bit for bit
+# those of testing every wall.
+MAX_CULLED_WALLS = 62
+
+
+@njit(cache=True, parallel=True)
+def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall_param,
+               grid_lo, grid_cell, grid_dims, near, wall_ref):
+    n = pos.shape[0]
+    nw = wall_type.shape[0]
+    for w in range(nw):
+        for k in range(3):
+            wall_ref[w, k] = wall_origin[w, k]
+            for c in range(3):
+                wall_ref[w, 3 + 3 * k + c] = wall_R[w, k, c]
+    for c in prange(N_CHUNKS):
+        a = c * n // N_CHUNKS
+        b = (c + 1) * n // N_CHUNKS
+        for i in range(a, b):
+            if active[i] == 0 or nw > MAX_CULLED_WALLS or margin < 0.0:
+                near[i] = -1  # all walls (an inactive particle may be switched on in place)
+                continue
+            bits = 0
+            rr = radius[i] + margin
+            for w in range(nw):
+                t = wall_type[w]
+                if t < 0:
+                    continue
+                R = wall_R[w]
+                o = wall_origin[w]
+                bx, by, bz = to_body(R, o, pos[i, 0], pos[i, 1], pos[i, 2])
+                hit = True
+                if t == 0:
+                    d = bx * wall_param[w, 0] + by * wall_param[w, 1] + bz * wall_param[w, 2]
+                    hit = d < rr and d > -rr
+                elif t == 1:
+                    rho = math.sqrt(bx * bx + by * by)
+                    rc = wall_param[w, 0]
+                    hit = abs(bz) <= wall_param[w, 1] + rr and rho > rc - rr and rho < rc + rr
+                elif t == 2:
+                    h = grid_cell[w]
+                    hit = (bx > grid_lo[w, 0] - margin and by > grid_lo[w, 1] - margin
+                           and bz > grid_lo[w, 2] - margin
+                           and bx < grid_lo[w, 0] + grid_dims[w, 0] * h + margin
+                           and by < grid_lo[w, 1] + grid_dims[w, 1] * h + margin
+                           and bz < grid_lo[w, 2] + grid_dims[w, 2] * h + margin)
+                if hit:
+                    bits |= np.int64(1) << np.int64(w)
+            near[i] = bits
+
+
+@njit(cache=True)
+def walls_static(wall_origin, wall_R, wall_ref, static):
+    """static[w] = 1 where wall w has not moved since the last rebuild (culling applies)."""
+    for w in range(wall_origin.shape[0]):
+        same = 1
+        for k in range(3):
+            if wall_origin[w, k] != wall_ref[w, k]:
+                same = 0
+            for c in range(3):
+                if wall_R[w, k, c] != wall_ref[w, 3 + 3 * k + c]:
+                    same = 0
+        static[w] = same
+
+
 @njit(cache=True, parallel=True)
 def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, torque,
                 pair_start, rev_start, rev_pair, pf, pti, ptj, pe,
@@ -557,7 +628,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
                 tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
                 Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
-                wall_f_ch, wall_t_ch, energy_ch, kick):
+                wall_f_ch, wall_t_ch, energy_ch, kick, near, static):
     n = pos.shape[0]
     nw = wall_type.shape[0]
     for c in prange(N_CHUNKS):
@@ -616,9 +687,12 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 ty += btj[p, 1]
                 tz += btj[p, 2]
             ri = radius[i]
+            ni = near[i]
             for w in range(nw):
                 if wall_type[w] < 0:
                     continue
+                if static[w] != 0 and (ni >> np.int64(w)) & 1 == 0:
+                    continue  # out of reach until the next rebuild (its history is zero)
                 m = sphere_wall_contacts(w, pos[i, 0], pos[i, 1], pos[i, 2], ri, wall_type,
                                          wall_origin, wall_R, wall_param, tri, grid_lo,
                                          grid_cell, grid_dims, grid_off, cell_start,
@@ -796,7 +870,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
               wall_force, wall_torque, wall_impulse, wall_angular_impulse,
               Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
-              energy):
+              energy, wall_near, wall_ref, cull_walls):
     """Advance nsteps. Returns (status, steps_done, rebuilds, pair arrays...)."""
     n = pos.shape[0]
     nw = wall_type.shape[0]
@@ -817,6 +891,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
     status = STATUS_OK
     done = 0
     half_skin_sq = (0.5 * skin) ** 2
+    static = np.zeros(nw, np.uint8)
     for step in range(nsteps):
         kick_drift(dt, pos, vel, omega, quat, force, torque, mass, inertia, active)
         move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega)
@@ -833,6 +908,9 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             pe = np.zeros((npair, 3))
             x_ref[:, :] = pos
             rebuilds += 1
+            wall_reach(pos, radius, active, skin if cull_walls else -1.0, wall_type, wall_origin,
+                       wall_R, wall_param, grid_lo, grid_cell, grid_dims, wall_near, wall_ref)
+        walls_static(wall_origin, wall_R, wall_ref, static)
         pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                     pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                     Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track)
@@ -846,7 +924,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                     wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
                     tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
                     wall_hist, Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force,
-                    local_damping, track, wall_f_ch, wall_t_ch, energy_ch, True)
+                    local_damping, track, wall_f_ch, wall_t_ch, energy_ch, True, wall_near, static)
         for w in range(nw):
             for k in range(3):
                 sf = 0.0

@@ -18,7 +18,7 @@ import numpy as np
 
 from model.engine import core
 from model.engine.neighbour import build_pairs, build_reverse
-from model.engine.timestep import stable_time_step
+from model.engine.timestep import BOND_FRACTION, stable_time_step
 from model.validation import ParameterError, check_range, positive, non_negative
 
 CHECKPOINT_VERSION = 1
@@ -86,6 +86,8 @@ class Simulation:
         self.ke_limit_J = ke_limit_J
         self.check_every = int(check_every)
         self.threads = None  # None: automatic (1 below PARALLEL_MIN_PARTICLES, else numba's)
+        self.bond_fraction = BOND_FRACTION  # share of the bonds' Verlet limit in the time step
+        self.cull_walls = True  # skip walls out of a particle's reach (exact; False: test all)
         self.time_s = 0.0
         self.step = 0
         self.dt = None
@@ -169,6 +171,23 @@ class Simulation:
         self._prepared = False
         self._pairs_n = -1
         self._stable = None
+
+    def scale_rotational_inertia(self, factor, indices=None):
+        """Multiply the moments of inertia of ``indices`` (default all) by ``factor`` >= 1.
+
+        Rotational inertia scaling: the rotational bond modes (omega^2 = K_r / I) slow down by
+        sqrt(factor), lifting their time-step limit; translation, contact and bond forces are
+        untouched, angular momentum and the energy ledger use the scaled inertia consistently.
+        It changes the dynamics of spin (slower spin-up, slower bending oscillation), so a
+        scenario using it must show that its results move less than their scatter."""
+        f = float(factor)
+        if not (math.isfinite(f) and f >= 1.0):
+            raise ParameterError(f"rotational inertia factor = {factor} is outside the allowed "
+                                 "range [1, inf)")
+        idx = np.arange(self.n_particles) if indices is None else np.asarray(indices, np.int64)
+        self.inertia[idx] *= f
+        self._stable = None
+        return f
 
     @property
     def n_particles(self):
@@ -439,12 +458,18 @@ class Simulation:
         self._cell_tris = np.concatenate(lists) if lists else np.zeros(0, np.int64)
 
     # ------------------------------------------------------------------ time step
-    def stable_time_step(self, impact_speed_m_s=1.0):
+    def stable_time_step(self, impact_speed_m_s=1.0, bond_fraction=None):
         self.material_tables = self.materials.tables()
-        return stable_time_step(self, impact_speed_m_s)
+        f = self.bond_fraction if bond_fraction is None else bond_fraction
+        return stable_time_step(self, impact_speed_m_s, f)
 
-    def set_time_step(self, dt_s=None, impact_speed_m_s=1.0):
-        """Set dt; None takes the stable value. A dt above the stable one is refused."""
+    def set_time_step(self, dt_s=None, impact_speed_m_s=1.0, bond_fraction=None):
+        """Set dt; None takes the stable value. A dt above the stable one is refused.
+        ``bond_fraction``: share of the bonds' Verlet limit (default 0.15; kept for later
+        stable-step estimates of this simulation)."""
+        if bond_fraction is not None:
+            from model.engine.timestep import check_bond_fraction
+            self.bond_fraction = check_bond_fraction(bond_fraction)
         crit = self.stable_time_step(impact_speed_m_s)
         self._stable = crit
         if dt_s is None:
@@ -485,6 +510,7 @@ class Simulation:
         self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
         if not hasattr(self, "pair_j") or getattr(self, "_pairs_n", -1) != n:
             self._rebuild_pairs(keep_history=False)
+        self._update_wall_reach()
         self._prepared = True
         if self.dt is None:
             self.set_time_step()
@@ -502,6 +528,20 @@ class Simulation:
         self.rev_start, self.rev_pair = build_reverse(self.n_particles, pj)
         self.x_ref = self.pos.copy()
         self._pairs_n = self.n_particles
+        if hasattr(self, "_grid_lo"):
+            self._update_wall_reach()
+
+    def _update_wall_reach(self):
+        """Which walls each particle may touch before the next rebuild (core.wall_reach)."""
+        n, nw = self.n_particles, len(self.walls)
+        if getattr(self, "wall_near", None) is None or self.wall_near.shape != (n,):
+            self.wall_near = np.full(n, -1, np.int64)
+        if getattr(self, "wall_ref", None) is None or self.wall_ref.shape != (nw, 12):
+            self.wall_ref = np.zeros((nw, 12))
+        core.wall_reach(self.pos, self.radius, self.active,
+                        self.skin if getattr(self, "cull_walls", True) else -1.0, self.wall_type,
+                        self.wall_origin, self.wall_R, self.wall_param, self._grid_lo,
+                        self._grid_cell, self._grid_dims, self.wall_near, self.wall_ref)
 
     def _args(self):
         return (self.pos, self.vel, self.omega, self.quat, self.force, self.torque, self.radius,
@@ -555,7 +595,7 @@ class Simulation:
                          self._grid_lo, self._grid_cell, self._grid_dims, self._grid_off,
                          self._cell_start, self._cell_tris, whist, E, G, C, MU, MUR,
                          self.gravity, self.external_force, self.local_damping, False, wf, wt,
-                         ech, False)
+                         ech, False, np.full(n, -1, np.int64), np.zeros(nw, np.uint8))
         self._wall_force[:] = wf.sum(axis=0)
         self._wall_torque[:] = wt.sum(axis=0)
 
@@ -563,7 +603,7 @@ class Simulation:
               "pair_j", "pair_i", "pair_hist", "rev_start", "rev_pair", "bond_intact", "bond_fn",
               "bond_fs", "bond_mn", "bond_mb", "bond_nrm", "bond_sigma", "bond_tau",
               "bond_break_time", "bond_break_mode", "wall_origin", "wall_R", "wall_vel",
-              "wall_omega", "wall_hist", "_wall_force", "_wall_torque", "_wall_impulse",
+              "wall_omega", "wall_hist", "wall_near", "wall_ref", "_wall_force", "_wall_torque", "_wall_impulse",
               "_wall_angular_impulse", "energy", "external_force")
 
     def _snapshot(self):
@@ -606,7 +646,8 @@ class Simulation:
                 out = core.run_steps(k, self.dt, self.time_s, self.skin, self.check_every,
                                      ke_limit, *self._args(), E, G, C, MU, MUR, self.gravity,
                                      self.external_force, self.local_damping,
-                                     self.track_energy, self.energy)
+                                     self.track_energy, self.energy, self.wall_near, self.wall_ref,
+                                     bool(getattr(self, "cull_walls", True)))
                 status, done, reb, t = out[:4]
                 (self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
                  self.rev_pair) = out[4:]
@@ -729,6 +770,7 @@ class Simulation:
                 arrays[f"mesh_{w.index}_faces"] = w.mesh[1]
         meta = dict(version=CHECKPOINT_VERSION, time_s=self.time_s, step=self.step,
                     rebuilds=self.rebuilds, dt=self.dt, skin_ratio=self.skin_ratio,
+                    bond_fraction=self.bond_fraction,
                     local_damping=self.local_damping, track_energy=self.track_energy,
                     ke_limit_J=self.ke_limit_J, check_every=self.check_every,
                     gravity=self.gravity.tolist(),
@@ -759,6 +801,8 @@ class Simulation:
                   local_damping=meta["local_damping"], track_energy=meta["track_energy"],
                   ke_limit_J=meta["ke_limit_J"], check_every=meta["check_every"])
         for k in cls._STATE + cls._STATIC:
+            if k in ("wall_near", "wall_ref") and k not in z.files:
+                continue  # written before wall culling: computed on loading
             setattr(sim, k, np.array(z[k]))
         if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings
             sim.wall_param = np.pad(sim.wall_param, ((0, 0), (0, WALL_PARAMS - sim.wall_param.shape[1])))
@@ -768,6 +812,7 @@ class Simulation:
                 if w["kind"] == "mesh" else None
             sim.walls.append(Wall(w["name"], w["kind"], w["material"], k, mesh))
         sim.time_s, sim.step, sim.rebuilds, sim.dt = meta["time_s"], meta["step"], meta["rebuilds"], meta["dt"]
+        sim.bond_fraction = meta.get("bond_fraction", BOND_FRACTION)
         sim._pairs_n = sim.n_particles
         saved = {k: getattr(sim, k).copy() for k in ("force", "torque", "_wall_force", "_wall_torque")}
         sim._prepare_from_checkpoint()
@@ -780,6 +825,8 @@ class Simulation:
         self._build_mesh_grids()
         n = self.n_particles
         self.skin = self.skin_ratio * self.radius[self.active.astype(bool)].max()
+        if getattr(self, "wall_near", None) is None:
+            self._update_wall_reach()
         self._bond_start = np.searchsorted(self.bond_i, np.arange(n + 1)).astype(np.int64)
         self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
         self._prepared = True

@@ -17,14 +17,29 @@ from model.laws.hertz_mindlin import hertz_contact_time
 RAYLEIGH_FRACTION = 0.3
 HERTZ_FRACTION = 0.05
 BOND_FRACTION = 0.15  # of 2/omega: omega dt = 0.3, a Verlet frequency error of 0.4 %
+MAX_BOND_FRACTION = 0.5  # omega dt = 1: coupled modes (up to ~sqrt(2) omega) stay below 2
 
 
 def rayleigh_time(radius, density, shear_modulus, poisson):
     return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
 
 
-def stable_time_step(sim, impact_speed_m_s=1.0):
-    """Return {criterion: dt} and the governing minimum under key 'stable_s'."""
+def check_bond_fraction(bond_fraction):
+    from model.validation import ParameterError
+    f = float(bond_fraction)
+    if not (0.0 < f <= MAX_BOND_FRACTION):
+        raise ParameterError(f"bond_fraction = {bond_fraction} is outside the allowed range "
+                             f"(0, {MAX_BOND_FRACTION}] (share of the bonds' Verlet limit 2/omega)")
+    return f
+
+
+def stable_time_step(sim, impact_speed_m_s=1.0, bond_fraction=BOND_FRACTION):
+    """Return {criterion: dt} and the governing minimum under key 'stable_s'.
+
+    ``bond_fraction`` is the share of the bond modes' Verlet limit 2/omega (default 0.15).
+    Velocity Verlet's frequency error on a mode is (omega dt)^2 / 24: 0.4 % at 0.15, 1.5 %
+    at 0.3, 4 % at 0.5 (measured in tests/engine/test_engine_bond_vibration.py)."""
+    bond_fraction = check_bond_fraction(bond_fraction)
     out = {}
     act = sim.active.astype(bool)
     if not act.any():
@@ -68,7 +83,7 @@ def stable_time_step(sim, impact_speed_m_s=1.0):
         if has.any():
             w_t = np.sqrt(K[has] / sim.mass[has]).max()
             w_r = np.sqrt(Kr[has] / sim.inertia[has]).max()
-            out["bond_translation_s"] = BOND_FRACTION * 2.0 / w_t
-            out["bond_rotation_s"] = BOND_FRACTION * 2.0 / w_r
+            out["bond_translation_s"] = bond_fraction * 2.0 / w_t
+            out["bond_rotation_s"] = bond_fraction * 2.0 / w_r
     out["stable_s"] = min(out.values())
     return out

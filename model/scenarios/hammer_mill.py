@@ -157,6 +157,8 @@ class MillSettings:
     stage_III_largest_fraction: float = 0.1
     seed: int = 0
     dt_s: float = None
+    time_step_fraction: float = 0.3      # share of the bonds' Verlet limit 2/omega in dt (README)
+    rotational_inertia_scale: object = "auto"  # >= 1, or "auto": rotation's limit = translation's
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
     threads: int = None                  # None: the engine's choice (1 below 1000 particles)
     progress: bool = False
@@ -246,6 +248,17 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     if int(n) != n or not 1 <= n <= 1000:
         raise ParameterError(f"powder_max_elements = {n!r} must be an integer in [1, 1000]")
     check_range("screen_capture_ratio", s.screen_capture_ratio, 0.0, 2.0, lo_open=True)
+    if not (isinstance(s.time_step_fraction, (int, float)) and 0 < s.time_step_fraction <= 0.5):
+        raise ParameterError(f"time_step_fraction = {s.time_step_fraction!r} is outside the allowed "
+                             "range (0, 0.5]")
+    if s.rotational_inertia_scale != "auto":
+        try:
+            ok = float(s.rotational_inertia_scale) >= 1.0 and math.isfinite(float(s.rotational_inertia_scale))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ParameterError(f"rotational_inertia_scale = {s.rotational_inertia_scale!r}: allowed "
+                                 "'auto' or a number in [1, inf)")
     if s.resolution_correction not in ("auto", "none", "require"):
         raise ParameterError(f"resolution_correction = {s.resolution_correction!r}; allowed: "
                              f"'auto', 'none', 'require'")
@@ -705,8 +718,20 @@ class HammerMill:
             self.seg_range.append((int(idx[0]), int(idx[-1]) + 1))
         self.rotor_name = parts.add_walls(sim, "steel")
         self.rotor_index = sim.wall(self.rotor_name).index
-        self.dt = sim.set_time_step(s.dt_s, impact_speed_m_s=max(2 * v_tip_max, 1.0))
-        self.stable = sim.stable_time_step(max(2 * v_tip_max, 1.0))
+        v_imp = max(2 * v_tip_max, 1.0)
+        sim.bond_fraction = float(s.time_step_fraction)
+        self.inertia_scale = 1.0
+        if s.rotational_inertia_scale == "auto":
+            # rotational inertia scaling: the rotational bond modes no slower than translation
+            c = sim.stable_time_step(v_imp)
+            if "bond_rotation_s" in c:
+                self.inertia_scale = max(1.0, (c["bond_translation_s"] / c["bond_rotation_s"]) ** 2)
+        else:
+            self.inertia_scale = float(s.rotational_inertia_scale)
+        if self.inertia_scale != 1.0:
+            sim.scale_rotational_inertia(self.inertia_scale)
+        self.dt = sim.set_time_step(s.dt_s, impact_speed_m_s=v_imp)
+        self.stable = sim.stable_time_step(v_imp)
         sim.wall_torque(self.rotor_name)  # prepare (neighbour skin from the element radius)
         # parked segments: inactive, and their bonds switched off so the bond loop skips
         # them (switched on again when the segment is fed; a parked bond carries no load)
@@ -1236,7 +1261,8 @@ def run_mill(root: RootModel = None, settings: MillSettings = None, out_dir=None
         elements_per_segment=int(mill.seg_elements.mean()),
         bonds_per_segment=float(mill.seg_bonds.mean()), segment_mass_kg=float(mill.seg_mass.mean()),
         particle_density_kg_m3=mill.particle_density, dt_s=mill.dt,
-        stable_time_step=mill.stable, governing_time_step=min(
+        stable_time_step=mill.stable, time_step_fraction=mill.sim.bond_fraction,
+        rotational_inertia_scale=mill.inertia_scale, governing_time_step=min(
             (v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
         tip_radius_m=mill.parts.rotor_max_radius_m,
         tip_speed_m_s=mill.parts.rotor_max_radius_m * mill.rpm_max * 2 * math.pi / 60,

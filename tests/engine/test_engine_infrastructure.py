@@ -189,6 +189,23 @@ def test_checkpoint_resume_continues_bit_for_bit(tmp_path):
                           back.mesh_world_vertices("paddle")[0])
 
 
+def test_step_profile_advances_exactly_like_run():
+    """The kernel-by-kernel profile (make bench) is the same computation as run_steps."""
+    from model.engine.profile import KERNELS, format_profile, profile_steps
+    ref = busy_system()
+    ref.run(600, chunk_steps=200)
+    sim = busy_system()
+    sim.run(200, chunk_steps=200)
+    p = profile_steps(sim, 200)  # 200 kernel-by-kernel steps, then 200 fused ones
+    assert sim.step == ref.step and sim.rebuilds == ref.rebuilds and ref.rebuilds > 0
+    assert_same_state(ref, sim)
+    assert ref.energy_ledger() == sim.energy_ledger()
+    assert np.array_equal(ref.wall_force("paddle"), sim.wall_force("paddle"))
+    assert all(p[k] >= 0 for k in KERNELS) and p["sum_s"] > 0 and p["fused_step_s"] > 0
+    text = format_profile(p)
+    assert all(k in text for k in KERNELS)
+
+
 def test_time_step_above_the_stable_one_is_refused_with_the_stable_value():
     sim = busy_system()
     stable = sim.stable_time_step()["stable_s"]
