@@ -2,8 +2,10 @@
 
 * The bond modes of two bonded spheres (see test_engine_bond_vibration) at larger shares of
   Verlet's limit (``bond_fraction`` 0.15 = the default, 0.3, 0.5): velocity Verlet stays
-  exact to its own discrete dispersion, w_num = (2/dt) asin(w dt / 2), and the error against
-  the continuous frequency is (w dt)^2 / 24 - the accuracy the margin buys, measured.
+  exact to its own discrete dispersion, w_num = (2/dt) asin(w dt / 2), so the error against
+  the continuous frequency is that dispersion - the accuracy the margin buys, measured on the
+  fastest (axial) mode: +0.48 % at 0.15, +2.0 % at 0.3, +6.3 % at 0.5 (w dt = 0.34, 0.68,
+  1.13: the criterion's one-sphere estimate is sqrt(2) below a free pair's mode).
 * Scaling the moments of inertia by beta slows the rotational modes (twist, bending) by
   exactly sqrt(beta) and leaves the axial mode alone; the stable time step of the rotational
   modes grows by sqrt(beta).
@@ -29,6 +31,10 @@ def pair(bond_fraction=None, beta=1.0):
     if beta != 1.0:
         sim.scale_rotational_inertia(beta)
     sim.set_time_step(bond_fraction=bond_fraction)
+    # the bonds' criteria alone (the Hertz-impact one, for contacts this pair never makes,
+    # would cap dt below them at the larger shares)
+    c = sim.stable_time_step()
+    sim.dt = min(c["bond_translation_s"], c["bond_rotation_s"])
     return sim
 
 
@@ -65,9 +71,10 @@ def test_larger_time_step_shares_follow_verlet_dispersion(fraction):
         verlet = 2.0 / sim.dt * math.asin(0.5 * wdt)
         # exact to Verlet's own dispersion, at every share of the limit
         assert w_sim / verlet - 1 == pytest.approx(0.0, abs=5e-4), (mode, fraction)
-        # and the error against the continuous mode is the dispersion, (w dt)^2 / 24
+        # so the error against the continuous mode is Verlet's dispersion, ~ (w dt)^2 / 24
         err = w_sim / w - 1
-        assert err == pytest.approx(wdt ** 2 / 24, abs=5e-4 + 0.1 * wdt ** 2 / 24), (mode, fraction, err)
+        assert err == pytest.approx(verlet / w - 1, abs=5e-4), (mode, fraction, err)
+        assert err < 0.07
         # the criterion takes one sphere against fixed neighbours (w^2 = K/m); a mode of two
         # free spheres is up to sqrt(2) faster: w dt <= 2 sqrt(2) x fraction, still < 2
         assert wdt <= 2 * math.sqrt(2) * fraction + 1e-12, (mode, wdt)
