@@ -131,13 +131,13 @@ PARAMETERS = [
     ("segment_pool", "Integer", "", 1, 200, 10,
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
-    ("time_step_fraction", "Real", "", 0.01, 0.5, 0.3,
+    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.3,
      "DEM time step as a share of the bonds' Verlet stability limit 2/omega (the engine's "
      "conservative default is 0.15; the mill's 0.3 is checked against it in the README)"),
-    ("rotational_inertia_scale", "Real", "", 0.0, 100.0, 0.0,
+    ("rotational_inertia_scale", "Real", "1", 0.0, 100.0, 0.0,
      "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
      "rotational time-step limit); 0: automatic, rotation limits the step no more than "
-     "translation; 1: none"),
+     "translation; 1: none; otherwise at least 1"),
 ]
 GEOMETRY_KEYS = {"hammer_count": "rotor.hammer_count", "hammer_length_m": "rotor.hammer_length_m",
                  "tip_clearance_m": "rotor.tip_clearance_m", "chamber_width_m": "chamber.width_m",

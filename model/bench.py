@@ -70,21 +70,22 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
     wall = time.time() - t
     steps = sim.step - s0
     n = float(np.mean(n_act))
-    from model.engine.profile import format_profile, profile_steps
+    from model.engine.profile import KERNELS, format_profile, profile_steps
     prof = profile_steps(sim, 300)
-    print(format_profile(prof), file=sys.stderr, flush=True)
+    step_us = 1e6 * wall / steps
+    print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (outside run_steps: "
+          f"feed, screen, snapshots, Python: {step_us - 1e6 * prof['fused_step_s']:.1f})",
+          file=sys.stderr, flush=True)
     return dict(case="mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
                 neighbour_rebuilds=sim.rebuilds - r0, dt_s=mill.dt,
                 dt_governed_by=min((v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
                 element_radius_m=mill.r_el, simulated_s=round(sim.time_s - t_sim0, 6),
-                real_time_factor=round(wall / (sim.time_s - t_sim0), 1),
+                real_time_factor=round(wall / (sim.time_s - t_sim0), 1), step_us=round(step_us, 1),
                 time_step_fraction=sim.bond_fraction, rotational_inertia_scale=round(mill.inertia_scale, 4),
                 profile_us_per_step={k: round(1e6 * v, 2) for k, v in prof.items()
-                                     if k.endswith("_s") or k in ("kick_drift", "move_walls", "neighbour_check",
-                                                                   "neighbour_rebuild", "pairs", "bonds",
-                                                                   "gather_walls_kick", "wall_sums")},
+                                     if k.endswith("_s") or k in KERNELS},
                 load_average_1min=round(os.getloadavg()[0], 2))
 
 

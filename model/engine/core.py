@@ -1,7 +1,8 @@
 """The time-step loop: velocity Verlet with rotations, contacts, bonds and walls (numba).
 
 One call of ``run_steps`` advances the whole system by ``nsteps`` steps. Inside a step:
-half kick + drift (prange over particles), wall motion, neighbour-list check (rebuild with
+half kick + drift with the neighbour-list displacement check (one parallel region over
+fixed chunks of particles), wall motion, neighbour-list check (rebuild with
 history transfer when any particle moved more than half the skin), pair contacts (prange
 over pairs), bonds (prange over blocks of bonds), then a gather over fixed chunks of
 particles that sums pair and bond forces, adds walls, gravity and local damping, and
@@ -24,7 +25,7 @@ from model.laws.parallel_bond import (SPIN_SERIES_MAX, bond_energy, bond_stresse
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
                 "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
 N_ENERGY = len(ENERGY_NAMES)
-N_CHUNKS = 128
+N_CHUNKS = 128  # a power of two (see spread)
 MAX_WALL_CONTACTS = 4
 
 STATUS_OK = 0
@@ -34,33 +35,69 @@ STATUS_TOO_FAST = 3
 
 
 @njit(cache=True, inline="always")
+def spread(it, m):
+    """The chunk that parallel iteration ``it`` of ``m`` works on: the bit reversal of ``it``
+    when m is a power of two (else ``it``). numba splits a prange into one contiguous block
+    of iterations per thread; reversed bits give every block chunks from all over the
+    particle (or bond) range, so a thread is not left with the inactive particles of parked
+    or discharged segments, which lie together. Each chunk still keeps its own partial sums,
+    so the results are those of any other order, bit for bit."""
+    x = np.int64(it)  # a prange index can be unsigned: int64 + uint64 would unify to float
+    mm = np.int64(m)
+    if mm < 2 or (mm & (mm - 1)) != 0:
+        return x
+    r = np.int64(0)
+    b = mm >> 1
+    while b > 0:
+        r = (r << 1) | (x & 1)
+        x >>= 1
+        b >>= 1
+    return r
+
+
+@njit(cache=True, inline="always")
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(dt, pos, vel, omega, quat, force, torque, mass, inertia, active):
+def kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, inertia, active,
+                            x_ref):
+    """Half kick and drift (rotations by quaternion), and the largest squared displacement
+    since the last neighbour-list build, in one parallel region over the fixed chunks."""
     n = pos.shape[0]
-    for i in prange(n):
-        if active[i] == 0:
-            continue
-        im = 0.5 * dt / mass[i]
-        ii = 0.5 * dt / inertia[i]
-        for k in range(3):
-            vel[i, k] += im * force[i, k]
-            omega[i, k] += ii * torque[i, k]
-            pos[i, k] += dt * vel[i, k]
-        wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
-        w = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if w > 0.0:
-            half = 0.5 * w * dt
-            s = math.sin(half) / w
-            a0, a1, a2, a3 = math.cos(half), s * wx, s * wy, s * wz
-            q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-            quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
-            quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2
-            quat[i, 2] = a0 * q2 - a1 * q3 + a2 * q0 + a3 * q1
-            quat[i, 3] = a0 * q3 + a1 * q2 - a2 * q1 + a3 * q0
+    out = np.zeros(N_CHUNKS)
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
+        a = c * n // N_CHUNKS
+        b = (c + 1) * n // N_CHUNKS
+        m = 0.0
+        for i in range(a, b):
+            if active[i] == 0:
+                continue
+            im = 0.5 * dt / mass[i]
+            ii = 0.5 * dt / inertia[i]
+            for k in range(3):
+                vel[i, k] += im * force[i, k]
+                omega[i, k] += ii * torque[i, k]
+                pos[i, k] += dt * vel[i, k]
+            wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
+            w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            if w > 0.0:
+                half = 0.5 * w * dt
+                s = math.sin(half) / w
+                a0, a1, a2, a3 = math.cos(half), s * wx, s * wy, s * wz
+                q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+                quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
+                quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2
+                quat[i, 2] = a0 * q2 - a1 * q3 + a2 * q0 + a3 * q1
+                quat[i, 3] = a0 * q3 + a1 * q2 - a2 * q1 + a3 * q0
+            d = ((pos[i, 0] - x_ref[i, 0]) ** 2 + (pos[i, 1] - x_ref[i, 1]) ** 2
+                 + (pos[i, 2] - x_ref[i, 2]) ** 2)
+            if d > m:
+                m = d
+        out[c] = m
+    return out.max()
 
 
 @njit(cache=True)
@@ -96,25 +133,6 @@ def move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega):
             for k in range(3):
                 Rn[k, col] /= l
         wall_R[w] = Rn
-
-
-@njit(cache=True, parallel=True)
-def max_displacement_sq(pos, x_ref, active):
-    n = pos.shape[0]
-    out = np.zeros(N_CHUNKS)
-    for c in prange(N_CHUNKS):
-        a = c * n // N_CHUNKS
-        b = (c + 1) * n // N_CHUNKS
-        m = 0.0
-        for i in range(a, b):
-            if active[i] == 0:
-                continue
-            d = ((pos[i, 0] - x_ref[i, 0]) ** 2 + (pos[i, 1] - x_ref[i, 1]) ** 2
-                 + (pos[i, 2] - x_ref[i, 2]) ** 2)
-            if d > m:
-                m = d
-        out[c] = m
-    return out.max()
 
 
 @njit(cache=True, parallel=True)
@@ -298,7 +316,8 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     ngrp = min(nblk, BOND_GROUPS)
     # prange over fixed groups of blocks, each with its scratch allocated once (two
     # allocations per block cost 9 % of the bonded_cylinder step)
-    for g in prange(ngrp):
+    for it in prange(ngrp):
+        g = spread(it, ngrp)
         idx = np.empty(BOND_BLOCK, np.int64)
         q = np.empty((_N_ROWS, BOND_BLOCK))
         for blk in range(g * nblk // ngrp, (g + 1) * nblk // ngrp):
@@ -571,7 +590,8 @@ def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall
             wall_ref[w, k] = wall_origin[w, k]
             for c in range(3):
                 wall_ref[w, 3 + 3 * k + c] = wall_R[w, k, c]
-    for c in prange(N_CHUNKS):
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
         a = c * n // N_CHUNKS
         b = (c + 1) * n // N_CHUNKS
         for i in range(a, b):
@@ -631,7 +651,8 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_f_ch, wall_t_ch, energy_ch, kick, near, static):
     n = pos.shape[0]
     nw = wall_type.shape[0]
-    for c in prange(N_CHUNKS):
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
         a = c * n // N_CHUNKS
         b = (c + 1) * n // N_CHUNKS
         buf = np.empty((MAX_WALL_CONTACTS, 7))
@@ -893,10 +914,11 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
     half_skin_sq = (0.5 * skin) ** 2
     static = np.zeros(nw, np.uint8)
     for step in range(nsteps):
-        kick_drift(dt, pos, vel, omega, quat, force, torque, mass, inertia, active)
+        d2 = kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, inertia,
+                                     active, x_ref)
         move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega)
         time += dt
-        if max_displacement_sq(pos, x_ref, active) > half_skin_sq:
+        if d2 > half_skin_sq:
             new_start, new_j, new_i = build_pairs(pos, radius, active, skin)
             pair_hist = transfer_history(pair_start, pair_j, pair_hist, new_start, new_j, new_i)
             pair_start, pair_j, pair_i = new_start, new_j, new_i

@@ -12,7 +12,7 @@ import numpy as np
 
 from model.engine import core
 
-KERNELS = ("kick_drift", "move_walls", "neighbour_check", "neighbour_rebuild", "pairs", "bonds",
+KERNELS = ("kick_drift_check", "move_walls", "neighbour_rebuild", "pairs", "bonds",
            "gather_walls_kick", "wall_sums")
 
 
@@ -56,18 +56,15 @@ def _profile(sim, nsteps):
     clock = time.perf_counter
     for _ in range(nsteps):
         t = clock()
-        core.kick_drift(dt, sim.pos, sim.vel, sim.omega, sim.quat, sim.force, sim.torque,
-                        sim.mass, sim.inertia, sim.active)
+        d2 = core.kick_drift_displacement(dt, sim.pos, sim.vel, sim.omega, sim.quat, sim.force,
+                                          sim.torque, sim.mass, sim.inertia, sim.active, sim.x_ref)
         t1 = clock()
-        acc["kick_drift"] += t1 - t
+        acc["kick_drift_check"] += t1 - t
         core.move_walls(dt, sim.wall_origin, sim.wall_R, sim.wall_vel, sim.wall_omega)
-        t2 = clock()
-        acc["move_walls"] += t2 - t1
-        sim.time_s += dt
-        moved = core.max_displacement_sq(sim.pos, sim.x_ref, sim.active) > half_skin_sq
         t3 = clock()
-        acc["neighbour_check"] += t3 - t2
-        if moved:
+        acc["move_walls"] += t3 - t1
+        sim.time_s += dt
+        if d2 > half_skin_sq:
             start, pj, pi = core.build_pairs(sim.pos, sim.radius, sim.active, sim.skin)
             sim.pair_hist = core.transfer_history(sim.pair_start, sim.pair_j, sim.pair_hist,
                                                   start, pj, pi)

@@ -71,6 +71,15 @@ L = 5.45 mm at r = 0.5 mm): the rule alone gives F_R -13 % / -23 % / -58 % at r'
 scatter by 6 % / 23 % / 67 % (1 sigma of F_R). r' = 2 mm (3.5 elements across) is too
 coarse: one of its 4 packings jams and carries almost no load.
 
+Time step. The coarse bonds set it (Hertz impacts at twice the tip speed allow ~5x more):
+``time_step_fraction`` (0.3) of the bonds' Verlet limit 2/omega, twice the engine's
+conservative 0.15 (tests/engine/test_engine_time_step_options.py measures what the margin
+buys: the fastest bond mode's frequency error is 0.5 % at 0.15, 2.0 % at 0.3), and
+rotational inertia scaling (``rotational_inertia_scale`` "auto": the elements' moments of
+inertia x 2.47 at r' = 1.5 mm, so rotation limits the step no more than translation). Both
+together: dt 1.44e-6 s instead of 4.58e-7 s at r' = 1.5 mm; their effect on breakage rate
+and power, measured against the former settings over seeds, is in the README ("Mill speed").
+
 Power. The rotor is one kinematic wall turning at the prescribed speed. Shaft torque about
 the rotor axis T = -(angular impulse of the particles on the rotor about its axis) / dt,
 the sign making T > 0 when the rotor drives the material; over each output interval the

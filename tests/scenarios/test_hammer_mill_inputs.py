@@ -43,6 +43,10 @@ def no_packing(monkeypatch):
     (dict(feed_mode="controlled", feed_rate_kg_s=2.0), r"feed_rate_kg_s = 2.0 kg/s is outside"),
     (dict(max_rotor_speed_rpm=2000.0), r"above max_rotor_speed_rpm"),
     (dict(max_rotor_speed_rpm=1e5), "absurd"),
+    (dict(time_step_fraction=0.8), r"time_step_fraction = 0.8 is outside the allowed range \(0, 0.5\]"),
+    (dict(time_step_fraction=0.0), "time_step_fraction"),
+    (dict(rotational_inertia_scale=0.5), r"rotational_inertia_scale = 0.5: allowed 'auto' or a number in \[1, inf\)"),
+    (dict(rotational_inertia_scale="big"), "rotational_inertia_scale"),
 ])
 def test_bad_settings_are_refused_before_the_run(kw, match):
     with pytest.raises(ParameterError, match=match):
@@ -58,3 +62,14 @@ def test_command_line_reports_errors(capsys, tmp_path):
     rc = hm.main(["--rotor-stl", str(bad), "--inlet", "0,0,0.075", "--out", str(tmp_path)])
     assert rc == 2
     assert "rotor.stl" in capsys.readouterr().err
+
+
+def test_fmu_defaults_are_the_mill_defaults():
+    """The FMU's numerical parameters default to the mill's own settings (0 = "auto")."""
+    sys.path.insert(0, str(ROOT / "fmu"))
+    import astramill_hammer_mill as slave
+    d = {p[0]: p[5] for p in slave.PARAMETERS}
+    s = hm.MillSettings()
+    assert d["time_step_fraction"] == s.time_step_fraction
+    assert (d["rotational_inertia_scale"] or "auto") == s.rotational_inertia_scale
+    assert d["element_radius_m"] == s.element_radius_m
