@@ -9,7 +9,10 @@ Cases
   platens; 2,000 steps timed after a warm-up.
 - loose_contacts: the same particles, unbonded, falling under gravity into a box.
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
-- mill: the hammer mill at its default resolution; prints the real-time factor.
+- mill: the hammer mill at its default resolution; prints the real-time factor and the
+  step's profile (microseconds per kernel, ``model.engine.profile``).
+- mill_former: the same with the former settings (time-step share 0.15, no inertia
+  scaling, no wall culling), measured in the same run for the side-by-side comparison.
 """
 import argparse
 import json
@@ -47,7 +50,10 @@ def _bonded_cylinder(bonded=True):
     return sim
 
 
-def _mill_case(threads, warmup_s=0.1, window_s=0.003):
+FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0)  # before issue 15
+
+
+def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
     """Hammer mill at the default resolution (model.scenarios.hammer_mill): the study's batch
     of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
     (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
@@ -56,8 +62,11 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
     from model.scenarios.hammer_mill import HammerMill, MillSettings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1))
+        mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1,
+                                             **(FORMER_MILL if former else {})))
     sim = mill.sim
+    if former:
+        sim.cull_walls = False
     mill.advance(warmup_s)
     sim.threads = threads
     mill.advance(warmup_s + 2 * mill.dt)  # settle the thread pool
@@ -76,7 +85,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
     print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (outside run_steps: "
           f"feed, screen, snapshots, Python: {step_us - 1e6 * prof['fused_step_s']:.1f})",
           file=sys.stderr, flush=True)
-    return dict(case="mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
+    return dict(case="mill_former" if former else "mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
                 neighbour_rebuilds=sim.rebuilds - r0, dt_s=mill.dt,
@@ -92,8 +101,8 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003):
 def bench_case(case, threads, steps=2000, warmup=200):
     import numba
     numba.set_num_threads(threads)
-    if case == "mill":
-        return _mill_case(threads)
+    if case in ("mill", "mill_former"):
+        return _mill_case(threads, former=case == "mill_former")
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
@@ -119,7 +128,7 @@ def bench_case(case, threads, steps=2000, warmup=200):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.bench")
-    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill")
+    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill,mill_former")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)
