@@ -712,7 +712,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
             for w in range(nw):
                 if wall_type[w] < 0:
                     continue
-                if static[w] != 0 and (ni >> np.int64(w)) & 1 == 0:
+                if static[w] != 0 and ((ni >> np.int64(w)) & 1) == 0:
                     continue  # out of reach until the next rebuild (its history is zero)
                 m = sphere_wall_contacts(w, pos[i, 0], pos[i, 1], pos[i, 2], ri, wall_type,
                                          wall_origin, wall_R, wall_param, tri, grid_lo,

@@ -90,3 +90,23 @@ def test_checkpoint_without_reach_arrays_loads_and_continues(tmp_path):
     back = Simulation.load_checkpoint(old)
     back.run(600, chunk_steps=400)
     same(ref, back)
+
+
+def test_a_wall_out_of_reach_is_really_skipped_and_a_moved_one_is_not():
+    """The culling branch itself: with the reach mask cleared by hand, a static plane the
+    sphere touches is skipped (no force) until the next rebuild; a wall that moved since the
+    mask was made is tested anyway."""
+    def one(move):
+        sim = Simulation(make_materials(), gravity=(0, 0, 0))
+        sim.add_particles([[0, 0, 0.9 * R]], R, "root")  # overlapping the floor by 0.1 R
+        sim.add_plane("floor", (0, 0, 0), (0, 0, 1), "steel")
+        sim.set_time_step()
+        sim.run(1)
+        assert sim.wall_force("floor")[2] < 0  # touching: the floor is pushed down
+        sim.wall_near[:] = 0  # as if out of reach at the last rebuild
+        if move:
+            sim.set_wall_motion("floor", velocity_m_s=(0, 0, 1e-9))
+        sim.run(1)
+        return sim.wall_force("floor")[2]
+    assert one(move=False) == 0.0
+    assert one(move=True) < 0
