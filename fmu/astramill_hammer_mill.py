@@ -131,10 +131,10 @@ PARAMETERS = [
     ("segment_pool", "Integer", "", 1, 200, 10,
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
-    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.3,
-     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (the engine's "
-     "conservative default is 0.15; the mill's 0.3 is checked against it in the README)"),
-    ("rotational_inertia_scale", "Real", "1", 0.0, 100.0, 0.0,
+    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.15,
+     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.15; "
+     "0.3 runs ~3x faster but moves breakage rate and power beyond their seed scatter: README)"),
+    ("rotational_inertia_scale", "Real", "1", 0.0, 100.0, 1.0,
      "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
      "rotational time-step limit); 0: automatic, rotation limits the step no more than "
      "translation; 1: none; otherwise at least 1"),

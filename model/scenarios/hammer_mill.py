@@ -72,13 +72,12 @@ scatter by 6 % / 23 % / 67 % (1 sigma of F_R). r' = 2 mm (3.5 elements across) i
 coarse: one of its 4 packings jams and carries almost no load.
 
 Time step. The coarse bonds set it (Hertz impacts at twice the tip speed allow ~5x more):
-``time_step_fraction`` (0.3) of the bonds' Verlet limit 2/omega, twice the engine's
-conservative 0.15 (tests/engine/test_engine_time_step_options.py measures what the margin
-buys: the fastest bond mode's frequency error is 0.5 % at 0.15, 2.0 % at 0.3), and
-rotational inertia scaling (``rotational_inertia_scale`` "auto": the elements' moments of
-inertia x 2.47 at r' = 1.5 mm, so rotation limits the step no more than translation). Both
-together: dt 1.44e-6 s instead of 4.58e-7 s at r' = 1.5 mm; their effect on breakage rate
-and power, measured against the former settings over seeds, is in the README ("Mill speed").
+``time_step_fraction`` (default 0.15, the engine's) of the bonds' Verlet limit 2/omega, and
+optionally rotational inertia scaling (``rotational_inertia_scale``: a factor >= 1 or "auto",
+so rotation limits the step no more than translation; default 1 = none). 0.3 with "auto"
+gives dt 1.44e-6 s instead of 4.58e-7 s at r' = 1.5 mm (3.1x fewer steps), but it moves the
+breakage rate and power by more than their seed scatter (README, "Mill speed": eta at 0.2 s
+0.670 -> 0.800 at 2840 r/min, power 1129 -> 1010 W), so it is not the default.
 
 Power. The rotor is one kinematic wall turning at the prescribed speed. Shaft torque about
 the rotor axis T = -(angular impulse of the particles on the rotor about its axis) / dt,
@@ -166,8 +165,9 @@ class MillSettings:
     stage_III_largest_fraction: float = 0.1
     seed: int = 0
     dt_s: float = None
-    time_step_fraction: float = 0.3      # share of the bonds' Verlet limit 2/omega in dt (README)
-    rotational_inertia_scale: object = "auto"  # >= 1, or "auto": rotation's limit = translation's
+    time_step_fraction: float = 0.15     # share of the bonds' Verlet limit 2/omega in dt (README:
+                                         # 0.3 with inertia "auto" is 3x faster but moves the results)
+    rotational_inertia_scale: object = 1.0  # >= 1, or "auto": rotation's limit = translation's
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
     threads: int = None                  # None: the engine's choice (1 below 1000 particles)
     progress: bool = False
