@@ -24,11 +24,14 @@ def rayleigh_time(radius, density, shear_modulus, poisson):
     return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
 
 
-def check_bond_fraction(bond_fraction):
+def check_bond_fraction(bond_fraction, name="bond_fraction"):
     from model.validation import ParameterError
-    f = float(bond_fraction)
+    try:
+        f = float(bond_fraction)
+    except (TypeError, ValueError):
+        f = float("nan")
     if not (0.0 < f <= MAX_BOND_FRACTION):
-        raise ParameterError(f"bond_fraction = {bond_fraction} is outside the allowed range "
+        raise ParameterError(f"{name} = {bond_fraction} is outside the allowed range "
                              f"(0, {MAX_BOND_FRACTION}] (share of the bonds' Verlet limit 2/omega)")
     return f
 

@@ -257,9 +257,8 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     if int(n) != n or not 1 <= n <= 1000:
         raise ParameterError(f"powder_max_elements = {n!r} must be an integer in [1, 1000]")
     check_range("screen_capture_ratio", s.screen_capture_ratio, 0.0, 2.0, lo_open=True)
-    if not (isinstance(s.time_step_fraction, (int, float)) and 0 < s.time_step_fraction <= 0.5):
-        raise ParameterError(f"time_step_fraction = {s.time_step_fraction!r} is outside the allowed "
-                             "range (0, 0.5]")
+    from model.engine.timestep import check_bond_fraction
+    check_bond_fraction(s.time_step_fraction, "time_step_fraction")
     if s.rotational_inertia_scale != "auto":
         try:
             ok = float(s.rotational_inertia_scale) >= 1.0 and math.isfinite(float(s.rotational_inertia_scale))
