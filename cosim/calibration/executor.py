@@ -30,6 +30,8 @@ Runners (the task a worker executes, dispatched on ``inputs["runner"]``):
   with the root model and settings of the inputs;
 * ``"fmu"`` / ``"mill_direct"`` - one hammer-mill run through the FMU in fmpy, or through
   the same mill API in this process (:func:`cosim.studies.mill_sweep.run_mill_task`);
+* ``"mill_batch"`` - a batch mill run of the discrepancy workflow (eta and shaft power at
+  sample times, :func:`cosim.discrepancy.simulate.run_mill_batch`);
 * ``"synthetic"`` - an analytic stand-in with seed-to-seed scatter (see
   :func:`synthetic_response`), so the whole campaign logic can be run and tested in seconds.
 
@@ -220,6 +222,9 @@ def execute(inputs: dict, options: dict | None = None) -> dict:
             out = _run_compression(inputs)
         elif kind == "synthetic":
             out = _run_synthetic(inputs, float(options.get("synthetic_delay_s", 0.0)))
+        elif kind == "mill_batch":
+            from cosim.discrepancy.simulate import run_mill_batch
+            out = run_mill_batch(inputs)
         elif kind in ("fmu", "mill_direct"):
             from cosim.studies.mill_sweep import run_mill_task
             out = run_mill_task(inputs, options)
@@ -242,7 +247,8 @@ def _run_compression(inputs: dict) -> dict:
 
     m = inputs["model"]
     root = RootModel(name=m.get("name", "campaign"), materials=m["materials"],
-                     interactions=m["interactions"], bond=m["bond"], specimen=m["specimen"])
+                     interactions=m["interactions"], bond=m["bond"], specimen=m["specimen"],
+                     effects=m.get("effects", {}))
     s = dict(inputs["settings"])
     s["seed"] = int(inputs["seed"])
     settings = CompressionSettings(**s)

@@ -56,6 +56,18 @@ class RootModel:
         m[material].update(changes)
         return replace(self, materials=m)
 
+    def with_effects(self, **effects):
+        """A copy with these effects set ({name: {parameter: value}}; None switches one off)."""
+        from model.effects import resolve
+        e = {k: dict(v) for k, v in self.effects.items()}
+        for name, params in effects.items():
+            if params is None:
+                e.pop(name, None)
+            else:
+                e[name] = {k: float(v) for k, v in params.items()}
+        resolve(e)
+        return replace(self, effects=e)
+
     def to_dict(self):
         """A deep copy as plain data (changing it leaves the model untouched)."""
         import copy
@@ -77,6 +89,10 @@ def _check(d, where):
     check_range("specimen.bond_gap_ratio", s["bond_gap_ratio"], 1.0, 2.0)
     positive("specimen.bulk_density_kg_m3", s["bulk_density_kg_m3"], "kg/m^3")
     mt = MaterialTable.from_dict(d)  # checks materials and interactions
+    from model.effects import resolve
+    if not isinstance(d.get("effects", {}), dict):
+        raise ParameterError(f"{where} [effects]: must be a table {{effect name: {{parameter: value}}}}")
+    resolve(d.get("effects", {}))  # names, parameters and ranges
     from model.engine.simulation import BondParameters
     BondParameters(**{k: float(d["bond"][k]) for k in BOND_KEYS}).check(
         float(s["particle_radius_m"]))

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model import effects
 from model.engine.simulation import Simulation
 from model.parameters import load_root_model, RootModel, BOND_KEYS
 from model.scenarios.specimen import CylinderShape, pack, read_packing
@@ -36,7 +37,8 @@ DEFAULT_SPEED_M_S = 1.0
 class CompressionSettings:
     diameter_m: float = 14e-3
     length_m: float = 37.5e-3
-    platen_speed_m_s: float = DEFAULT_SPEED_M_S
+    platen_speed_m_s: float = DEFAULT_SPEED_M_S   # simulated: a numerical choice
+    loading_speed_m_s: float = None   # the experiment's (rate effects read it); None: 0.1 mm/s
     loading: str = "axial"  # axial | radial
     seed: int = 0
     particle_radius_m: float = None   # None: the root model's
@@ -62,6 +64,8 @@ class CompressionSettings:
         check_range("local_damping", self.local_damping, 0.0, 1.0, hi_open=True)
         if self.particle_radius_m is not None:
             positive("particle_radius_m", self.particle_radius_m, "m")
+        if self.loading_speed_m_s is not None:
+            check_range("loading_speed_m_s", self.loading_speed_m_s, 1e-7, 1.0, unit="m/s")
         return self
 
 
@@ -112,7 +116,14 @@ def build_specimen(root: RootModel, settings: CompressionSettings):
     bond_r = bp.bond_radius_m * (r / float(spec["particle_radius_m"]))  # scale with element size
     from dataclasses import replace
     bp = replace(bp, bond_radius_m=bond_r)
-    sim.bond_touching(float(spec["bond_gap_ratio"]), bp)
+    pairs = sim.pairs_within(float(spec["bond_gap_ratio"]))
+    factors = None
+    if effects.acts_in(root.effects, "compression"):
+        d = sim.pos[pairs[:, 1]] - sim.pos[pairs[:, 0]]
+        factors = effects.bond_strength_factors(
+            root.effects, d / np.linalg.norm(d, axis=1)[:, None], fibre_axis=(0.0, 0.0, 1.0),
+            loading_speed_m_s=settings.loading_speed_m_s, seed=settings.seed)
+    sim.add_bonds(pairs, bp, factors)
     return sim, packing, rho_p
 
 
@@ -215,6 +226,8 @@ def run_compression_test(root: RootModel = None, settings: CompressionSettings =
     t, travel, f_top, f_bot, broken, ke, stored = a.T
     c0 = state["first_contact"] or 0.0
     disp = travel - c0
+    if root.effects:   # what the test machine records (e.g. its compliance)
+        disp, f_top = effects.transform_curve(root.effects, disp, f_top)
     k = int(np.argmax(f_top))
     F_R = float(f_top[k])
     L = float(disp[k])

@@ -5,6 +5,7 @@ import pickle
 
 import numpy as np
 
+from model import effects
 from model.engine.simulation import Simulation
 from model.parameters import RootModel, load_root_model
 from model.scenarios.mill.coarse_graining import resolution_model
@@ -183,13 +184,18 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
             L0 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
             sim.run(k, chunk_steps=k)
             L1 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
-            self.energy_J += self.omega * (L0 - L1)
+            self.energy_J += self.omega * (L0 - L1) + self.power_loss_W(self.omega) * k * self.dt
             if getattr(self, "fines_on", False):
                 self._fines_step()
             else:
                 self._discharge()
             if bar is not None:
                 bar.update(k * self.dt)
+
+    def power_loss_W(self, omega_rad_s):
+        """Shaft power beyond the work on the material (the root model's effects, e.g.
+        bearing friction and windage; 0 without them)."""
+        return effects.power_loss_W(self.root.effects, omega_rad_s) if self.root.effects else 0.0
 
     # .................................................................. run-time control
     def set_inputs(self, rotor_speed_rpm=None, feed_rate_kg_s=None):

@@ -1,0 +1,252 @@
+"""Noise model, the located disagreements, the candidates' fits and scores, the verdict.
+
+Noise model (per observation i, a feature of a condition):
+
+    sigma_i^2 = s_meas^2 / n_i + s_model^2 / n_seeds + floor^2
+
+* s_meas: the replicates' scatter, pooled over the conditions of the same feature (as a
+  coefficient of variation for compression features, as a standard deviation for mill
+  features); where no condition of that feature has replicates, the model's seed scatter
+  stands in for it (assumption: specimens scatter as much as the model's packings);
+* s_model: the model's scatter over packing seeds, pooled the same way; where the model has
+  a single seed, the measured scatter stands in;
+* floor: the instrument's resolution (``FLOOR``), so a feature without any scatter estimate
+  still has a finite sigma.
+A disagreement is flagged where |z| is significant at the family-wise level of |z| > 3
+(alpha = 0.0027, two-sided) after Holm's step-down correction over all comparisons.
+
+Candidates are nested extensions of the base model: the base re-fit (the strength scale s
+of both critical stresses) plus the effect's 1-2 parameters, fitted by weighted least
+squares on the fitted conditions (chi^2 = -2 log L + const with the fixed sigmas above).
+Scores: BIC = chi^2 + k ln n; the likelihood-ratio test against the base re-fit with the
+boundary correction of Self & Liang (1987) (the effect's parameters sit on the boundary, 0,
+under the null: a 50:50 mixture of chi^2_0 and chi^2_1 for one parameter, 1/4:1/2:1/4 of
+chi^2_0,1,2 for two); and the RMS z on the held-out conditions.
+
+Verdict (thresholds in ``THRESHOLDS``): a candidate *passes* when its BIC is lower than
+the base re-fit's by more than 10, its LRT p-value is below 0.001 and its held-out RMS z is
+not above the base re-fit's. No candidate passes: ``no_disagreement`` when nothing is
+flagged, else ``unexplained``. The best passing candidate is ``named`` when its BIC is lower
+than every other candidate's by more than 6 ("strong" on Kass & Raftery's scale); otherwise
+``ambiguous`` between it and the runner-up.
+"""
+import math
+
+import numpy as np
+from scipy import optimize, stats
+
+from model import effects as effects_lib
+
+Z_FLAG = 3.0
+ALPHA = 2 * stats.norm.sf(Z_FLAG)
+THRESHOLDS = dict(bic_vs_base=10.0, bic_vs_runner_up=6.0, lrt_p=1e-3, z_flag=Z_FLAG,
+                  family_alpha=ALPHA)
+FLOOR = {"initial_stiffness_N_mm": (0.0, 0.01), "F_R_N": (1.0, 0.0), "L_mm": (0.01, 0.0),
+         "post_peak_slope_N_mm": (0.0, 0.02), "breakage_rate": (0.002, 0.0),
+         "shaft_power_W": (1.0, 0.01), "no_load_power_W": (1.0, 0.01)}
+RELATIVE = {"initial_stiffness_N_mm", "F_R_N", "L_mm", "post_peak_slope_N_mm"}
+
+
+def _pooled(groups, relative):
+    """Pooled scatter and degrees of freedom from [(values)] (CV when relative)."""
+    num = 0.0
+    df = 0
+    for v in groups:
+        v = np.asarray(v, float)
+        if v.size < 2:
+            continue
+        var = v.var(ddof=1)
+        if relative:
+            m = abs(v.mean())
+            if m == 0:
+                continue
+            var /= m * m
+        num += var * (v.size - 1)
+        df += v.size - 1
+    return (math.sqrt(num / df), df) if df else (math.nan, 0)
+
+
+def noise_model(obs, sur):
+    """sigma per observation and the pooled scatters (with their sources)."""
+    feats = sorted({o["feature"] for o in obs})
+    pooled = {}
+    for f in feats:
+        idx = [i for i, o in enumerate(obs) if o["feature"] == f]
+        rel = f in RELATIVE
+        s_meas, df_m = _pooled([obs[i]["values"] for i in idx], rel)
+        # model scatter: pooled from the per-seed SDs
+        num, df_s = 0.0, 0
+        for i in idx:
+            n = sur.n_seeds[i]
+            sd = sur.model_sd[i]
+            if n > 1 and math.isfinite(sd):
+                v = (sd / abs(sur.base[i])) ** 2 if rel and sur.base[i] != 0 else sd ** 2
+                num += v * (n - 1)
+                df_s += n - 1
+        s_model = math.sqrt(num / df_s) if df_s else math.nan
+        src_m, src_s = "replicates", "packing seeds"
+        if f == "no_load_power_W":
+            s_model, src_s = 0.0, "analytic (no DEM)"
+        if not math.isfinite(s_meas):
+            s_meas, src_m = s_model, "assumed equal to the model's seed scatter (no replicates)"
+        if not math.isfinite(s_model):
+            s_model, src_s = s_meas, "assumed equal to the replicates' scatter (one seed)"
+        pooled[f] = dict(measured=s_meas, measured_df=df_m, measured_source=src_m,
+                         model=s_model, model_df=df_s, model_source=src_s,
+                         relative=rel)
+    sigma = np.zeros(len(obs))
+    for i, o in enumerate(obs):
+        f = o["feature"]
+        P = pooled[f]
+        m = float(np.mean(o["values"]))
+        sm = P["measured"] if math.isfinite(P["measured"]) else 0.0
+        ss = P["model"] if math.isfinite(P["model"]) else 0.0
+        if P["relative"]:
+            sm *= abs(m)
+            ss *= abs(sur.base[i])
+        a, r = FLOOR.get(f, (0.0, 0.01))
+        floor = a + r * abs(m)
+        sigma[i] = math.sqrt(sm ** 2 / len(o["values"]) + ss ** 2 / max(sur.n_seeds[i], 1)
+                             + floor ** 2)
+    return sigma, pooled
+
+
+def holm(p, alpha=ALPHA):
+    """Holm's step-down: which of the p-values are significant at family-wise ``alpha``."""
+    p = np.asarray(p, float)
+    order = np.argsort(p)
+    m = len(p)
+    out = np.zeros(m, bool)
+    for rank, i in enumerate(order):
+        if p[i] <= alpha / (m - rank):
+            out[i] = True
+        else:
+            break
+    return out
+
+
+def locate(obs, pred, sigma, pooled):
+    """Every comparison with its z and p, flagged after Holm; scatter comparisons too."""
+    rows = []
+    for i, o in enumerate(obs):
+        m = float(np.mean(o["values"]))
+        z = (m - pred[i]) / sigma[i]
+        rows.append(dict(experiment=o["experiment"], label=o["label"], feature=o["feature"],
+                         measured=m, model=float(pred[i]), sigma=float(sigma[i]), z=float(z),
+                         n_measured=int(len(o["values"])), p=float(2 * stats.norm.sf(abs(z)))))
+    for f, P in pooled.items():
+        if P["measured_df"] >= 2 and P["model_df"] >= 2 and P["model"] > 0 and P["measured"] > 0:
+            z = math.log(P["measured"] ** 2 / P["model"] ** 2) / math.sqrt(
+                2.0 / P["measured_df"] + 2.0 / P["model_df"])
+            exp = next(o["experiment"] for o in obs if o["feature"] == f)
+            rows.append(dict(experiment=exp, label="all conditions (scatter)",
+                             feature=f"scatter of {f}", measured=P["measured"], model=P["model"],
+                             sigma=math.nan, z=float(z), n_measured=P["measured_df"],
+                             p=float(2 * stats.norm.sf(abs(z)))))
+    flags = holm([r["p"] for r in rows])
+    for r, fl in zip(rows, flags):
+        r["flagged"] = bool(fl)
+    return rows
+
+
+# ------------------------------------------------------------------ candidates
+BASE_REFIT = "base_refit"
+LOG_S_RANGE = (math.log(0.5), math.log(2.0))
+
+
+def candidate_parameters(name):
+    """[(effect or None, parameter, lo, hi, x0s)] of a candidate; the base re-fit first."""
+    out = [(None, "log_strength_scale", *LOG_S_RANGE, (0.0,))]
+    if name == BASE_REFIT:
+        return out
+    eff = effects_lib.get_effect(name)
+    for p in eff.parameters:
+        hi = p.hi
+        if eff.surrogate == "dem":      # the surrogate was built on [0, 2 x typical]
+            hi = min(p.hi, p.off + 2 * (p.typical - p.off))
+        out.append((eff.name, p.name, min(p.lo, p.off), hi,
+                    (p.off + 0.3 * (p.typical - p.off), p.typical)))
+    return out
+
+
+def _unpack(spec, x):
+    log_s = x[0]
+    eff = {}
+    for (e, pname, *_), v in zip(spec[1:], x[1:]):
+        eff.setdefault(e, {})[pname] = float(v)
+    return float(log_s), eff
+
+
+def fit_candidate(name, sur, measured_mean, sigma, fit_mask):
+    spec = candidate_parameters(name)
+    lo = np.array([s[2] for s in spec])
+    hi = np.array([s[3] for s in spec])
+    scale = np.array([max(abs(s[3] - s[2]), 1e-30) for s in spec])
+
+    def resid(x):
+        log_s, eff = _unpack(spec, x)
+        return ((measured_mean - sur.predict(log_s, eff)) / sigma)[fit_mask]
+
+    starts = [[0.0]]
+    for s in spec[1:]:
+        starts = [st + [v] for st in starts for v in s[4]]
+    best = None
+    for x0 in starts:
+        x0 = np.clip(np.array(x0, float), lo, hi)
+        r = optimize.least_squares(resid, x0, bounds=(lo, hi), x_scale=scale / 10, method="trf")
+        if best is None or r.cost < best.cost:
+            best = r
+    log_s, eff = _unpack(spec, best.x)
+    pred = sur.predict(log_s, eff)
+    z = (measured_mean - pred) / sigma
+    return dict(name=name, log_strength_scale=log_s, strength_scale=math.exp(log_s),
+                effects=eff, k=len(spec), chi2=float(np.sum(z[fit_mask] ** 2)),
+                n=int(fit_mask.sum()), z=z, pred=pred)
+
+
+def lrt_p(delta, df):
+    delta = max(delta, 0.0)
+    if df == 1:
+        return 0.5 * stats.chi2.sf(delta, 1) if delta > 0 else 1.0
+    if df == 2:
+        return 0.5 * stats.chi2.sf(delta, 1) + 0.25 * stats.chi2.sf(delta, 2) if delta > 0 else 1.0
+    return stats.chi2.sf(delta, df)
+
+
+def score(fits, held_mask):
+    """BIC, LRT against the base re-fit and held-out RMS z for every fit (in place)."""
+    base = fits[BASE_REFIT]
+    for f in fits.values():
+        f["bic"] = f["chi2"] + f["k"] * math.log(max(f["n"], 1))
+        f["held_out_rms_z"] = float(np.sqrt(np.mean(f["z"][held_mask] ** 2))) if held_mask.any() \
+            else math.nan
+        f["fitted_rms_z"] = float(np.sqrt(f["chi2"] / max(f["n"], 1)))
+    for name, f in fits.items():
+        if name == BASE_REFIT:
+            f.update(delta_bic_vs_base=0.0, lrt_stat=0.0, lrt_p=1.0)
+            continue
+        d = base["chi2"] - f["chi2"]
+        f.update(delta_bic_vs_base=base["bic"] - f["bic"], lrt_stat=d,
+                 lrt_p=lrt_p(d, f["k"] - base["k"]))
+        f["passes"] = bool(f["delta_bic_vs_base"] > THRESHOLDS["bic_vs_base"]
+                           and f["lrt_p"] < THRESHOLDS["lrt_p"]
+                           and (not held_mask.any()
+                                or f["held_out_rms_z"] <= base["held_out_rms_z"] + 1e-9))
+    base["passes"] = False
+    return fits
+
+
+def decide(fits, flagged_any):
+    cands = sorted((f for n, f in fits.items() if n != BASE_REFIT), key=lambda f: f["bic"])
+    passing = [f for f in cands if f["passes"]]
+    if not passing:
+        return dict(status="unexplained" if flagged_any else "no_disagreement", effect=None,
+                    runner_up=None)
+    best = passing[0]
+    others = [f for f in cands if f is not best]
+    runner = others[0] if others else None
+    if runner is None or runner["bic"] - best["bic"] > THRESHOLDS["bic_vs_runner_up"]:
+        return dict(status="named", effect=best["name"],
+                    runner_up=runner["name"] if runner else None)
+    return dict(status="ambiguous", effect=None, candidates=[best["name"], runner["name"]],
+                runner_up=runner["name"])
