@@ -33,7 +33,7 @@ def curve_features(displacement_mm, force_N):
     out = dict(F_R_N=F_R, L_mm=float(d[k]), initial_stiffness_N_mm=math.nan,
                post_peak_slope_N_mm=math.nan)
     sel = np.flatnonzero((f[:k + 1] >= LOW * F_R) & (f[:k + 1] <= HIGH * F_R))
-    if sel.size >= 3:
+    if sel.size >= 2:
         out["initial_stiffness_N_mm"] = float(np.polyfit(d[sel], f[sel], 1)[0])
     after = np.flatnonzero(f[k:] < POST * F_R)
     if after.size:

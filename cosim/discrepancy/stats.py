@@ -10,8 +10,11 @@ Noise model (per observation i, a feature of a condition):
   stands in for it (assumption: specimens scatter as much as the model's packings);
 * s_model: the model's scatter over packing seeds, pooled the same way; where the model has
   a single seed, the measured scatter stands in;
-* floor: the instrument's resolution (``FLOOR``), so a feature without any scatter estimate
-  still has a finite sigma.
+* floor: the instrument's resolution (``FLOOR``).
+A feature with neither replicates nor several model seeds has no scatter estimate at all: it
+is left out of the comparison (and reported), never compared against the floor alone.
+Scatter: the pooled replicate variance against the model's seed variance, an F test per
+feature (where both are estimated), shown as a signed z.
 A disagreement is flagged where |z| is significant at the family-wise level of |z| > 3
 (alpha = 0.0027, two-sided) after Holm's step-down correction over all comparisons.
 
@@ -25,7 +28,8 @@ chi^2_0,1,2 for two); and the RMS z on the held-out conditions.
 
 Verdict (thresholds in ``THRESHOLDS``): a candidate *passes* when its BIC is lower than
 the base re-fit's by more than 10, its LRT p-value is below 0.001 and its held-out RMS z is
-not above the base re-fit's. No candidate passes: ``no_disagreement`` when nothing is
+at most 1.1 x the base re-fit's (a held-out set an effect does not touch is noise for both:
+the test is that the effect does not make the predictions worse). No candidate passes: ``no_disagreement`` when nothing is
 flagged, else ``unexplained``. The best passing candidate is ``named`` when its BIC is lower
 than every other candidate's by more than 6 ("strong" on Kass & Raftery's scale); otherwise
 ``ambiguous`` between it and the runner-up.
@@ -39,8 +43,8 @@ from model import effects as effects_lib
 
 Z_FLAG = 3.0
 ALPHA = 2 * stats.norm.sf(Z_FLAG)
-THRESHOLDS = dict(bic_vs_base=10.0, bic_vs_runner_up=6.0, lrt_p=1e-3, z_flag=Z_FLAG,
-                  family_alpha=ALPHA)
+THRESHOLDS = dict(bic_vs_base=10.0, bic_vs_runner_up=6.0, lrt_p=1e-3, held_out_ratio=1.1,
+                  z_flag=Z_FLAG, family_alpha=ALPHA)
 FLOOR = {"initial_stiffness_N_mm": (0.0, 0.01), "F_R_N": (1.0, 0.0), "L_mm": (0.01, 0.0),
          "post_peak_slope_N_mm": (0.0, 0.02), "breakage_rate": (0.002, 0.0),
          "shaft_power_W": (1.0, 0.01), "no_load_power_W": (1.0, 0.01)}
@@ -87,13 +91,14 @@ def noise_model(obs, sur):
         src_m, src_s = "replicates", "packing seeds"
         if f == "no_load_power_W":
             s_model, src_s = 0.0, "analytic (no DEM)"
+        usable = math.isfinite(s_meas) or math.isfinite(s_model)
         if not math.isfinite(s_meas):
             s_meas, src_m = s_model, "assumed equal to the model's seed scatter (no replicates)"
         if not math.isfinite(s_model):
             s_model, src_s = s_meas, "assumed equal to the replicates' scatter (one seed)"
         pooled[f] = dict(measured=s_meas, measured_df=df_m, measured_source=src_m,
                          model=s_model, model_df=df_s, model_source=src_s,
-                         relative=rel)
+                         relative=rel, usable=usable)
     sigma = np.zeros(len(obs))
     for i, o in enumerate(obs):
         f = o["feature"]
@@ -135,14 +140,17 @@ def locate(obs, pred, sigma, pooled):
                          measured=m, model=float(pred[i]), sigma=float(sigma[i]), z=float(z),
                          n_measured=int(len(o["values"])), p=float(2 * stats.norm.sf(abs(z)))))
     for f, P in pooled.items():
-        if P["measured_df"] >= 2 and P["model_df"] >= 2 and P["model"] > 0 and P["measured"] > 0:
-            z = math.log(P["measured"] ** 2 / P["model"] ** 2) / math.sqrt(
-                2.0 / P["measured_df"] + 2.0 / P["model_df"])
+        if P["measured_df"] >= 2 and P["model_df"] >= 2 and P["model"] > 0 and P["measured"] > 0 \
+                and P["measured_source"] == "replicates" and P["model_source"] == "packing seeds":
+            # F test of the pooled variances (exact for normal scatter), shown as a signed z
+            F = P["measured"] ** 2 / P["model"] ** 2
+            dist = stats.f(P["measured_df"], P["model_df"])
+            p = float(min(1.0, 2 * min(dist.cdf(F), dist.sf(F))))
+            z = math.copysign(float(stats.norm.isf(p / 2)), math.log(F))
             exp = next(o["experiment"] for o in obs if o["feature"] == f)
             rows.append(dict(experiment=exp, label="all conditions (scatter)",
                              feature=f"scatter of {f}", measured=P["measured"], model=P["model"],
-                             sigma=math.nan, z=float(z), n_measured=P["measured_df"],
-                             p=float(2 * stats.norm.sf(abs(z)))))
+                             sigma=math.nan, z=z, n_measured=P["measured_df"], p=p))
     flags = holm([r["p"] for r in rows])
     for r, fl in zip(rows, flags):
         r["flagged"] = bool(fl)
@@ -205,12 +213,17 @@ def fit_candidate(name, sur, measured_mean, sigma, fit_mask):
 
 
 def lrt_p(delta, df):
-    delta = max(delta, 0.0)
+    """p-value of the LRT statistic ``delta`` (scalar or array) for ``df`` parameters on the
+    boundary (Self & Liang's chi-square mixtures)."""
+    d = np.maximum(np.asarray(delta, float), 0.0)
     if df == 1:
-        return 0.5 * stats.chi2.sf(delta, 1) if delta > 0 else 1.0
-    if df == 2:
-        return 0.5 * stats.chi2.sf(delta, 1) + 0.25 * stats.chi2.sf(delta, 2) if delta > 0 else 1.0
-    return stats.chi2.sf(delta, df)
+        p = 0.5 * stats.chi2.sf(d, 1)
+    elif df == 2:
+        p = 0.5 * stats.chi2.sf(d, 1) + 0.25 * stats.chi2.sf(d, 2)
+    else:
+        p = stats.chi2.sf(d, df)
+    p = np.where(d > 0, p, 1.0)
+    return float(p) if p.ndim == 0 else p
 
 
 def score(fits, held_mask):
@@ -231,7 +244,8 @@ def score(fits, held_mask):
         f["passes"] = bool(f["delta_bic_vs_base"] > THRESHOLDS["bic_vs_base"]
                            and f["lrt_p"] < THRESHOLDS["lrt_p"]
                            and (not held_mask.any()
-                                or f["held_out_rms_z"] <= base["held_out_rms_z"] + 1e-9))
+                                or f["held_out_rms_z"] <= THRESHOLDS["held_out_ratio"]
+                                * base["held_out_rms_z"]))
     base["passes"] = False
     return fits
 

@@ -51,8 +51,8 @@ DESIGNS = {
     "small": dict(
         compression=[("axial", 5.0, 10.0, 0.1), ("axial", 5.0, 10.0, 10.0),
                      ("radial", 5.0, 10.0, 0.1), ("axial", 6.0, 12.0, 0.1)],
-        replicates=3,
-        mill_loaded=[2840.0], mill_segments=1, mill_times_s=[0.01, 0.02], mill_replicates=1,
+        replicates=6,
+        mill_loaded=[2840.0], mill_segments=1, mill_times_s=[0.01, 0.02], mill_replicates=2,
         mill_no_load=[1000.0, 2000.0, 3000.0], no_load_replicates=2,
         no_load_times_s=[1.0, 2.0]),
 }

@@ -47,33 +47,36 @@ def condition_key(o):
 
 
 def held_out_conditions(obs):
-    """Up to a third of each experiment's conditions, held out of every fit: a condition may
-    be held out when, without it, every factor (size, direction, speed, ...) keeps its lowest
-    and highest level and at least two levels where it had two; interior levels first, then
-    the conditions whose levels the others repeat most. Deterministic."""
+    """The conditions held out of every fit: those at an interior level of some factor
+    (a speed or size between two others measured with everything else equal), so that their
+    prediction is an interpolation the fitted conditions bracket; at most a third of each
+    experiment's conditions, the most interior first, then those whose levels the other
+    conditions repeat most. Deterministic; none where no factor has three levels."""
     keys = list(dict.fromkeys(condition_key(o) for o in obs))
     held = []
     for group in ("compression", "mill", "mill_no_load"):
         ks = [k for k in keys if k[0] == group]
-        if len(ks) < 3:
-            continue
-        nf = len(ks[0]) - 1
-        levels = [sorted({k[1 + j] for k in ks}) for j in range(nf)]
+        nf = len(ks[0]) - 1 if ks else 0
+
+        def bracketed(k, pool):
+            n = 0
+            for j in range(nf):
+                same = [q for q in pool if all(q[1 + i] == k[1 + i] for i in range(nf) if i != j)]
+                lv = [q[1 + j] for q in same if q != k]
+                if any(x < k[1 + j] for x in lv) and any(x > k[1 + j] for x in lv):
+                    n += 1
+            return n
 
         def rank(k):
-            inner = sum(1 for j in range(nf) if len(levels[j]) > 2
-                        and k[1 + j] not in (levels[j][0], levels[j][-1]))
             repeats = sum(sum(1 for q in ks if q != k and q[1 + j] == k[1 + j]) for j in range(nf))
-            return (-inner, -repeats, str(k))
+            return (-bracketed(k, ks), -repeats, str(k))
 
         chosen = []
         for k in sorted(ks, key=rank):
             if len(chosen) + 1 > int(HOLD_OUT_SHARE * len(ks) + 1e-9):
                 break
-            rest = [q for q in ks if q not in chosen and q != k]
-            ok = all({levels[j][0], levels[j][-1]} <= {q[1 + j] for q in rest}
-                     for j in range(nf))
-            if ok:
+            rest = [q for q in ks if q not in chosen]
+            if bracketed(k, [q for q in rest if q != k] + [k]) and bracketed(k, rest):
                 chosen.append(k)
         held += chosen
     return held
@@ -134,7 +137,10 @@ def full_run_predictions(obs, root, executor, store, seeds, mill_seeds, desc):
 
 # ------------------------------------------------------------------ the workflow
 def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mill_seeds=(0, 1),
-                 workers=2, store_dir=None, candidates=None, progress=True, log=print):
+                 workers=2, store_dir=None, candidates=None, progress=True, log=print,
+                 confirm=True):
+    """The whole workflow; ``confirm=False`` skips step 4's full runs (the verdict without
+    its confirmation: for the confusion table only)."""
     t0 = time.time()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,8 +165,16 @@ def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mil
         if not keep.all():
             obs = [o for o, k in zip(obs, keep) if k]
             sur = Surrogate(obs, comp, mill, candidates)
-        mean = np.array([float(np.mean(o["values"])) for o in obs])
         sigma, pooled = noise_model(obs, sur)
+        bad = [f for f, P in pooled.items() if not P["usable"]]
+        if bad:
+            keep = np.array([o["feature"] not in bad for o in obs])
+            dropped += [f"{o['label']}: {o['feature']} (no scatter estimate: add replicates or "
+                        f"model seeds)" for o, k in zip(obs, keep) if not k]
+            obs = [o for o, k in zip(obs, keep) if k]
+            sur = Surrogate(obs, comp, mill, candidates)
+            sigma, pooled = noise_model(obs, sur)
+        mean = np.array([float(np.mean(o["values"])) for o in obs])
         pred0 = sur.predict(0.0, {})     # the current model: seed means of full runs
         loc = locate(obs, pred0, sigma, pooled)
         flagged = [r for r in loc if r["flagged"]]
@@ -177,6 +191,8 @@ def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mil
         # 4. add: new model files, full runs
         chosen = ([verdict["effect"]] if verdict["status"] == "named" else
                   verdict.get("candidates", []) if verdict["status"] == "ambiguous" else [])
+        if not confirm:
+            chosen = []
         z_before = (mean - pred0) / sigma
         after = {}
         for name in chosen:

@@ -1,0 +1,86 @@
+"""The whole discrepancy workflow on the small design, with full DEM runs: a hidden
+loading-speed effect is found, named and added (the gap shrinks), data without a hidden
+effect give no disagreement. The default design, every effect at typical strength: slow."""
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.discrepancy.synthesize import synthesize
+from cosim.discrepancy.workflow import run_workflow
+from model import effects
+from model.parameters import load_root_model
+
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return tmp_path_factory.mktemp("discrepancy_store")
+
+
+def _run(tmp, store, effect, strength, seed, design="small", seeds=SEEDS, mill_seeds=(0, 1),
+         workers=1):
+    data = tmp / f"data_{effect}_{strength}_{seed}"
+    synthesize(effect, strength, seed, data, design=design, workers=workers, store_dir=store,
+               progress=False)
+    assert not any("effect" in p.read_text() or (effect != "none" and effect in p.read_text())
+                   for p in data.glob("*.csv"))
+    out = tmp / f"out_{effect}_{strength}_{seed}"
+    res = run_workflow(data, out, seeds=seeds, mill_seeds=mill_seeds, workers=workers,
+                       store_dir=store, progress=False, log=lambda *a: None)
+    return res, json.loads((out / "verdict.json").read_text()), out
+
+
+def test_hidden_rate_effect_is_named_and_added(tmp_path, store):
+    res, v, out = _run(tmp_path, store, "rate_dependent_strength", 3.0, 0)
+    assert v["status"] == "named", v["candidates"]
+    assert v["effect"] == "rate_dependent_strength"
+    truth = 3.0 * effects.get_effect("rate_dependent_strength").parameters[0].typical
+    assert 0.5 * truth < v["parameters"]["rate_sensitivity"] < 1.5 * truth
+    assert any(r["label"].endswith("at 10 mm/s") for r in v["located"])
+    gap = v["gap"]["rate_dependent_strength"]["compression"]["fitted"]
+    assert gap["rms_z_after"] < gap["rms_z_before"]
+    rows = list(csv.DictReader(open(out / "comparisons.csv")))
+    for r in rows:
+        if r["flagged"] == "1":          # every located disagreement at least halved
+            assert abs(float(r["z_after_rate_dependent_strength"])) < 0.5 * abs(float(r["z"]))
+    new = load_root_model(v["root_model_files"]["rate_dependent_strength"])
+    assert new.effects["rate_dependent_strength"]["rate_sensitivity"] == pytest.approx(
+        v["parameters"]["rate_sensitivity"])
+    for f in ("report.md", "comparisons.csv", "candidates.csv", "residuals_compression.png",
+              "residuals_mill.png"):
+        assert (out / f).stat().st_size > 0
+    assert set(v["candidates"]) == {"base_refit", *effects.EFFECTS}
+
+
+def test_no_hidden_effect_gives_no_disagreement(tmp_path, store):
+    res, v, out = _run(tmp_path, store, "none", 1.0, 1)
+    assert v["status"] == "no_disagreement", v["candidates"]
+    assert v["effect"] is None and v["located"] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", list(effects.EFFECTS))
+def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_factory, effect):
+    """The issue's check on the default design (about 25 minutes each on 2 cores)."""
+    store = Path(os.environ.get("ASTRAMILL_DISCREPANCY_STORE",
+                                tmp_path_factory.mktemp("default_store")))
+    res, v, out = _run(tmp_path_factory.mktemp(effect), store, effect, 1.0, 0, design="default",
+                       seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
+    assert v["status"] == "named" and v["effect"] == effect, v["candidates"]
+    for exp, parts in v["gap"][effect].items():
+        if "held_out" in parts and parts["held_out"]["rms_z_before"] > 2:
+            assert parts["held_out"]["rms_z_after"] <= 0.5 * parts["held_out"]["rms_z_before"]
+
+
+@pytest.mark.slow
+def test_default_design_null_data_no_disagreement(tmp_path_factory):
+    store = Path(os.environ.get("ASTRAMILL_DISCREPANCY_STORE",
+                                tmp_path_factory.mktemp("default_store")))
+    res, v, out = _run(tmp_path_factory.mktemp("none"), store, "none", 1.0, 0, design="default",
+                       seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
+    assert v["status"] == "no_disagreement"
