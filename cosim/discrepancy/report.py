@@ -133,8 +133,10 @@ def report_md(res, v, plots):
          f"{res['mill_seeds']} (mill); {res['wall_s'] / 60:.1f} min.", "",
          f"## Verdict: **{v['status']}**" + (f": `{v['effect']}`" if v["effect"] else ""), ""]
     if v["effect"]:
-        L.append(f"Fitted parameters: {json.dumps(v['parameters'])}; new root model file: "
-                 f"`{v['root_model_files'][v['effect']]}`.")
+        f = v["root_model_files"].get(v["effect"])
+        L.append(f"Fitted parameters: {json.dumps(v['parameters'])}; "
+                 + (f"new root model file: `{f}`." if f else "not confirmed by full runs "
+                    "(run without confirmation)."))
     if v["status"] == "ambiguous":
         s = v["separating_experiment"]
         L.append(f"Ambiguous between `{v['ambiguous_between'][0]}` and `{v['ambiguous_between'][1]}`."

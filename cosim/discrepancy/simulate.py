@@ -62,18 +62,26 @@ def compression_item(root, cfg, seed):
                 code=model_code_tag())
 
 
-def mill_item(root, rpm, fed_kg, times_s, seed):
+def mill_item(root, rpm, fed_kg, times_s, seed, strength_scale=1.0):
+    """A batch mill run of ``root`` (its effects left out: the mill's only effect, its loss,
+    does not change the DEM and is added after, by the mill's own loss function) with both
+    critical stresses x ``strength_scale`` after the coarse-graining correction of ``root``
+    itself (the correction is a ratio of coarse to fine strength: a uniform strength scale
+    leaves it unchanged, so the workflow never re-calibrates it per candidate)."""
     n_seg = max(1, int(round(fed_kg / segment_mass_kg(root))))
     times = sorted(float(t) for t in times_s)
-    return dict(runner="mill_batch", model=model_dict(root), seed=int(seed),
+    return dict(runner="mill_batch", model=model_dict(replace(root, effects={})), seed=int(seed),
                 settings=dict(rotor_speed_rpm=float(rpm), n_segments=n_seg,
-                              duration_s=max(times), sample_times_s=times),
+                              duration_s=max(times), sample_times_s=times,
+                              strength_scale=float(strength_scale)),
                 code=model_code_tag())
 
 
 def run_mill_batch(inputs):
     """Executor runner ``mill_batch``: eta and interval-mean shaft power at the sample times."""
     from model.scenarios.mill import MillSettings, run_mill
+    from model.scenarios.mill.coarse_graining import resolution_model
+    from model.scenarios.mill.settings import element_radius
     m = inputs["model"]
     root = RootModel(name=m.get("name", "discrepancy"), materials=m["materials"],
                      interactions=m["interactions"], bond=m["bond"], specimen=m["specimen"],
@@ -84,7 +92,10 @@ def run_mill_batch(inputs):
     s = MillSettings(rotor_speed_rpm=st["rotor_speed_rpm"], n_segments=int(st["n_segments"]),
                      duration_s=float(st["duration_s"]), output_every_s=every / 2,
                      seed=int(inputs["seed"]), snapshot_times_s=[], fragment_times_s=[])
-    res = run_mill(root, s)
+    coarse, _ = resolution_model(root, element_radius(root, s), s.resolution_correction,
+                                 log=lambda *a: None)
+    coarse = scaled_root(coarse, float(st.get("strength_scale", 1.0)), coarse.effects)
+    res = run_mill(coarse, s)     # at its own element radius: no second correction
     t = res.series["time_s"]
     e = np.interp(np.r_[0.0, times], t, res.series["energy_J"])
     eta = np.interp(times, t, res.series["eta"])

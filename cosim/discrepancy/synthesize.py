@@ -12,7 +12,7 @@ with measurement noise of a documented size (``NOISE``) and nothing that tells t
 The default design (``DESIGNS["default"]``) holds what separates the library's effects:
 two specimen sizes (half and three-quarter size segments of the study's shape, 7 x 18.75 and
 10.5 x 28.1 mm, to stay within 10 minutes on 2 cores), three loading speeds (0.1, 1,
-10 mm/s), both directions, three replicates per condition; the mill at three rotor speeds
+10 mm/s), both directions, four replicates per condition; the mill at three rotor speeds
 with feed and five without. ``--design small`` is the quick one of the tests.
 """
 import argparse
@@ -43,7 +43,7 @@ DESIGNS = {
         compression=[("axial", 7.0, 18.75, 0.1), ("axial", 7.0, 18.75, 1.0),
                      ("axial", 7.0, 18.75, 10.0), ("radial", 7.0, 18.75, 0.1),
                      ("radial", 7.0, 18.75, 10.0), ("axial", 10.5, 28.125, 0.1)],
-        replicates=3,
+        replicates=4,
         mill_loaded=[1500.0, 2000.0, 2840.0], mill_segments=2,
         mill_times_s=[0.02, 0.04, 0.06, 0.08], mill_replicates=1,
         mill_no_load=[1000.0, 1500.0, 2000.0, 2840.0, 3500.0], no_load_replicates=2,
@@ -87,17 +87,26 @@ def synthesize(effect, strength, seed, out, design="default", workers=2, store_d
     store = RunStore(store_dir or out / ".runs")
     base_seed = SEED_BASE + 1000 * int(seed)
     items, meta = [], []
+    # effects on what the machine records (its compliance) act on the recorded curve, after
+    # the DEM, exactly as the compression test applies them: the DEM runs leave them out, so
+    # data sets differing only in them share runs
+    curve_effects = {k: p for k, p in true_root.effects.items()
+                     if effects_lib.get_effect(k).transform_curve is not None}
+    dem_root = sim_.scaled_root(true_root, 1.0, {k: p for k, p in true_root.effects.items()
+                                                 if k not in curve_effects})
     for ci, (direction, d, l, v) in enumerate(D["compression"]):
         cfg = (direction, d, l, v if sim_.reads_speed(true_root) else None)
         for r in range(D["replicates"]):
-            items.append(sim_.compression_item(true_root, cfg, base_seed + 10 * ci + r))
+            items.append(sim_.compression_item(dem_root, cfg, base_seed + 10 * ci + r))
             meta.append(("c", ci, r))
-    mill_root = sim_.scaled_root(true_root, 1.0, {k: p for k, p in true_root.effects.items()
-                                                  if "mill" in effects_lib.get_effect(k).scenarios})
+    # the mill's DEM does not see its loss: the runs are the base model's, the loss is added
+    # by the mill's own function (what HammerMill adds to its shaft power, tested equal)
+    mill_effects = {k: p for k, p in true_root.effects.items()
+                    if "mill" in effects_lib.get_effect(k).scenarios}
     fed = D["mill_segments"] * sim_.segment_mass_kg(root)
     for mi, rpm in enumerate(D["mill_loaded"]):
         for r in range(D["mill_replicates"]):
-            items.append(sim_.mill_item(mill_root, rpm, fed, D["mill_times_s"],
+            items.append(sim_.mill_item(true_root, rpm, fed, D["mill_times_s"],
                                         base_seed + 500 + 10 * mi + r))
             meta.append(("m", mi, r))
     ex = make_executor(workers, progress=progress)
@@ -111,6 +120,9 @@ def synthesize(effect, strength, seed, out, design="default", workers=2, store_d
             direction, d, l, v = D["compression"][i]
             disp = np.asarray(curve["displacement_mm"])
             f = np.asarray(curve["force_upper_N"])
+            if curve_effects:
+                dm, f = effects_lib.transform_curve(curve_effects, disp * 1e-3, f)
+                disp = dm * 1e3
             keep = np.flatnonzero(disp >= 0)
             pick = keep[np.unique(np.linspace(0, keep.size - 1, CURVE_POINTS).round().astype(int))]
             fn = _noisy(rng, f[pick], "force_N")
@@ -121,7 +133,8 @@ def synthesize(effect, strength, seed, out, design="default", workers=2, store_d
         else:
             rpm = D["mill_loaded"][i]
             eta = np.clip(_noisy(rng, res["breakage_rate"], "breakage_rate"), 0.0, 1.0)
-            pw = np.maximum(_noisy(rng, res["shaft_power_W"], "shaft_power_W"), 0.0)
+            loss = effects_lib.power_loss_W(mill_effects, rpm * 2 * math.pi / 60)
+            pw = np.maximum(_noisy(rng, np.asarray(res["shaft_power_W"]) + loss, "shaft_power_W"), 0.0)
             for t, e, p in zip(res["time_s"], eta, pw):
                 mrow.append(dict(run_id=f"M{i + 1:02d}-{r + 1}", rotor_speed_rpm=rpm,
                                  fed_mass_kg=res["fed_mass_kg"], time_s=t, breakage_rate=e,
@@ -129,7 +142,7 @@ def synthesize(effect, strength, seed, out, design="default", workers=2, store_d
     # no-load runs: without material the model's shaft power is its loss alone (no DEM)
     for ni, rpm in enumerate(D["mill_no_load"]):
         w = rpm * 2 * math.pi / 60
-        p0 = effects_lib.power_loss_W(mill_root.effects, w)
+        p0 = effects_lib.power_loss_W(mill_effects, w)
         for r in range(D["no_load_replicates"]):
             pw = np.maximum(_noisy(rng, np.full(len(D["no_load_times_s"]), p0), "no_load_power_W"), 0)
             for t, p in zip(D["no_load_times_s"], pw):

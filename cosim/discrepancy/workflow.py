@@ -94,23 +94,23 @@ def _points(candidates):
 
 
 def simulate_points(obs, root, points, executor, store, seeds, mill_seeds, desc="model runs"):
-    cfgs = sim_.compression_configs(obs, root)
     loaded = sim_.mill_loaded(obs)
     items, where = [], []
+    cfgs_of = {}
     for pname, (scale, eff) in points.items():
         r = sim_.scaled_root(root, scale, {**root.effects, **eff})
+        cfgs = cfgs_of[pname] = sim_.compression_configs(obs, r)   # per speed if r reads it
         for cfg in cfgs:
             for sd in seeds:
                 items.append(sim_.compression_item(r, cfg, sd))
                 where.append(("comp", pname, cfg))
-        if pname in ("base", "strength"):
-            rm = sim_.scaled_root(root, scale, {})    # the mill's DEM: losses are added after
+        if pname in ("base", "strength"):             # the mill's DEM: losses are added after
             for (rpm, fed), times in loaded.items():
                 for sd in mill_seeds:
-                    items.append(sim_.mill_item(rm, rpm, fed, times, sd))
+                    items.append(sim_.mill_item(root, rpm, fed, times, sd, scale))
                     where.append(("mill", pname, (rpm, fed)))
     outs = sim_.run_items(executor, store, items, desc)
-    comp = {p: {c: [] for c in cfgs} for p in points}
+    comp = {p: {c: [] for c in cfgs_of[p]} for p in points}
     mill = {p: {k: [] for k in loaded} for p in ("base", "strength")}
     for (kind, pname, key), out in zip(where, outs):
         if kind == "comp":
@@ -120,17 +120,20 @@ def simulate_points(obs, root, points, executor, store, seeds, mill_seeds, desc=
     return comp, mill
 
 
-def full_run_predictions(obs, root, executor, store, seeds, mill_seeds, desc):
-    """The seed means of every observation from full runs of ``root`` (mill losses added
-    with the mill's own loss function)."""
+def full_run_predictions(obs, root, strength_scale, effects, executor, store, seeds,
+                         mill_seeds, desc):
+    """The seed means of every observation from full runs of ``root`` with its strengths x
+    ``strength_scale`` and ``effects`` on (mill losses added with the mill's own loss
+    function)."""
+    new = sim_.scaled_root(root, strength_scale, {**root.effects, **effects})
     for o in obs:
-        o["cfg"] = sim_.obs_cfg(o, root)
-    comp, mill = simulate_points(obs, root, {"base": (1.0, {})}, executor, store, seeds,
-                                 mill_seeds, desc)
+        o["cfg"] = sim_.obs_cfg(o, new)
+    comp, mill = simulate_points(obs, root, {"base": (strength_scale, effects)}, executor,
+                                 store, seeds, mill_seeds, desc)
     comp["strength"] = comp["base"]
     mill["strength"] = mill["base"]
     s = Surrogate(obs, comp, mill, [])
-    loss = {k: v for k, v in root.effects.items()
+    loss = {k: v for k, v in new.effects.items()
             if "mill" in effects_lib.get_effect(k).scenarios}
     return s.predict(0.0, loss), comp
 
@@ -207,8 +210,9 @@ def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mil
             new = replace(new, meta=meta)
             path = out / f"root_model_with_{name}.json"
             save_root_model(new, path)
-            pred1, _ = full_run_predictions([dict(o) for o in obs], new, ex, store, seeds,
-                                            mill_seeds, desc=f"full runs with {name}")
+            pred1, _ = full_run_predictions([dict(o) for o in obs], root, f["strength_scale"],
+                                            f["effects"], ex, store, seeds, mill_seeds,
+                                            desc=f"full runs with {name}")
             after[name] = dict(path=str(path), pred=pred1, z=(mean - pred1) / sigma,
                                surrogate_pred=f["pred"])
     finally:
