@@ -13,7 +13,7 @@ A data folder holds any of these (documented in the README):
 
 Replicates are rows with the same conditions and another id. Unknown columns, columns
 without units, values that are not numbers, time or displacement that does not increase
-within a test, or an empty file raise :class:`DataError` naming the file, the row (the line
+within a test (a displacement may repeat: a force drop at constant crosshead), or an empty file raise :class:`DataError` naming the file, the row (the line
 in the file, the header is line 1) and the column.
 """
 import csv
@@ -148,7 +148,8 @@ def _check_groups(fname, t):
         mono = {"compression.csv": "displacement_mm", "mill.csv": "time_s"}.get(fname)
         if mono:
             d = np.diff(t[mono][sel])
-            bad = np.flatnonzero(d <= 0)
+            # displacement may stay (a drop at constant crosshead), time must advance
+            bad = np.flatnonzero(d < 0 if mono == "displacement_mm" else d <= 0)
             if bad.size:
                 raise DataError(f"{fname}, row {lines[bad[0] + 1]}, column {mono}: does not "
                                 f"increase within {idc} {tid!r} ({t[mono][sel][bad[0]]} then "

@@ -6,7 +6,7 @@ Compression curve features (the same code for measured and simulated curves):
   10 % and 40 % of the peak force;
 * ``F_R_N``, ``L_mm``: the peak force and the displacement at it;
 * ``post_peak_slope_N_mm``: secant from the peak to the first point after it below 70 % of
-  the peak (missing when the curve never falls that far).
+  the peak and beyond its displacement (missing when the curve never falls that far).
 
 Mill features: the breakage rate at each sampled time, the shaft power at each sampled time
 (the mean power over the interval ending there), and the no-load power per speed (the mean
@@ -35,11 +35,10 @@ def curve_features(displacement_mm, force_N):
     sel = np.flatnonzero((f[:k + 1] >= LOW * F_R) & (f[:k + 1] <= HIGH * F_R))
     if sel.size >= 2:
         out["initial_stiffness_N_mm"] = float(np.polyfit(d[sel], f[sel], 1)[0])
-    after = np.flatnonzero(f[k:] < POST * F_R)
-    if after.size:
+    after = np.flatnonzero((f[k:] < POST * F_R) & (d[k:] > d[k]))
+    if after.size:   # the first sample below 70 % beyond the peak's displacement
         j = k + int(after[0])
-        if d[j] > d[k]:
-            out["post_peak_slope_N_mm"] = float((f[j] - F_R) / (d[j] - d[k]))
+        out["post_peak_slope_N_mm"] = float((f[j] - F_R) / (d[j] - d[k]))
     return out
 
 

@@ -52,3 +52,46 @@ def test_held_out_conditions_are_bracketed_interpolations():
         left = {o["condition"][k] for o in rest}
         assert min(every, key=str) in left and max(every, key=str) in left
     assert held == held_out_conditions(list(reversed(obs)))  # independent of the file order
+
+
+def _fit(name, bic, passes, chi2=0.0, k=2):
+    return dict(name=name, bic=bic, passes=passes, chi2=chi2, k=k)
+
+
+def test_verdict_rules():
+    from cosim.discrepancy.stats import decide
+    base = _fit("base_refit", 100.0, False, k=1)
+    fits = {"base_refit": base, "a": _fit("a", 60.0, True), "b": _fit("b", 90.0, False)}
+    assert decide(fits, True)["status"] == "named" and decide(fits, True)["effect"] == "a"
+    fits["b"] = _fit("b", 64.0, True)                                   # within 6 of "a"
+    v = decide(fits, True)
+    assert v["status"] == "ambiguous" and v["candidates"] == ["a", "b"]
+    fits = {"base_refit": base, "a": _fit("a", 99.0, False)}
+    assert decide(fits, True)["status"] == "unexplained"
+    assert decide(fits, False)["status"] == "no_disagreement"
+
+
+def test_separating_experiment_between_rate_law_and_compliance():
+    """Two candidates fitted equally well at one speed differ at another: the rate law moves
+    F_R with speed, the compliance does not."""
+    from cosim.discrepancy.stats import BASE_REFIT
+    from cosim.discrepancy.surrogate import Surrogate
+    from cosim.discrepancy.workflow import separating_experiment
+    cfg = ("axial", 7.0, 18.75, None)
+    feats = [dict(F_R_N=300.0 + d, L_mm=2.0, initial_stiffness_N_mm=200.0,
+                  post_peak_slope_N_mm=-900.0) for d in (-5.0, 0.0, 5.0)]
+    strong = [dict(f, F_R_N=f["F_R_N"] * 1.15, L_mm=f["L_mm"] * 1.15) for f in feats]
+    obs = [dict(experiment="compression", feature=f, cfg=cfg, label=f"axial at 0.1 mm/s",
+                condition=dict(direction="axial", diameter_mm=7.0, length_mm=18.75,
+                               loading_speed_mm_s=0.1), values=np.array([1.0]))
+           for f in ("F_R_N", "L_mm")]
+    sur = Surrogate(obs, {"base": {cfg: feats}, "strength": {cfg: strong}}, {}, [])
+    fits = {"rate_dependent_strength": dict(log_strength_scale=0.0,
+                                            effects={"rate_dependent_strength": {"rate_sensitivity": 0.05}}),
+            "machine_compliance": dict(log_strength_scale=0.0,
+                                       effects={"machine_compliance": {"compliance_m_N": 0.0}})}
+    sep = separating_experiment(obs, sur, fits, ["rate_dependent_strength", "machine_compliance"],
+                                np.array([5.0, 0.05]))
+    assert sep["condition"].endswith("at 100 mm/s") or sep["condition"].endswith("at 0.01 mm/s")
+    p = sep["predictions"]
+    assert p["rate_dependent_strength"] != p["machine_compliance"] and sep["separation_sigma"] > 1

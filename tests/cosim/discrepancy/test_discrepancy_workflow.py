@@ -63,12 +63,20 @@ def test_no_hidden_effect_gives_no_disagreement(tmp_path, store):
     assert v["effect"] is None and v["located"] == []
 
 
+@pytest.fixture(scope="module")
+def default_store(tmp_path_factory):
+    """One run store for the default design's checks: the model's runs are shared."""
+    return Path(os.environ.get("ASTRAMILL_DISCREPANCY_STORE",
+                               tmp_path_factory.mktemp("default_store")))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("effect", list(effects.EFFECTS))
-def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_factory, effect):
-    """The issue's check on the default design (about 25 minutes each on 2 cores)."""
-    store = Path(os.environ.get("ASTRAMILL_DISCREPANCY_STORE",
-                                tmp_path_factory.mktemp("default_store")))
+def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_factory,
+                                                                       default_store, effect):
+    """The issue's check on the default design (the first about 25 minutes on 2 cores, the
+    next about 8: the model's runs are shared)."""
+    store = default_store
     res, v, out = _run(tmp_path_factory.mktemp(effect), store, effect, 1.0, 0, design="default",
                        seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
     assert v["status"] == "named" and v["effect"] == effect, v["candidates"]
@@ -78,9 +86,8 @@ def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_
 
 
 @pytest.mark.slow
-def test_default_design_null_data_no_disagreement(tmp_path_factory):
-    store = Path(os.environ.get("ASTRAMILL_DISCREPANCY_STORE",
-                                tmp_path_factory.mktemp("default_store")))
+def test_default_design_null_data_no_disagreement(tmp_path_factory, default_store):
+    store = default_store
     res, v, out = _run(tmp_path_factory.mktemp("none"), store, "none", 1.0, 0, design="default",
                        seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
     assert v["status"] == "no_disagreement"
