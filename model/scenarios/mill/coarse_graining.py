@@ -67,6 +67,8 @@ def compression_settings_digest():
     from model.scenarios.uniaxial_compression import CompressionSettings
     d = asdict(CompressionSettings())
     d.pop("seed", None)
+    if d.get("loading_speed_m_s") is None:   # added later; its default leaves the check as it was
+        d.pop("loading_speed_m_s", None)
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
