@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.discrepancy.stats import BASE_REFIT, THRESHOLDS
+from cosim.discrepancy.stats import THRESHOLDS
 
 
 def _clean(x):

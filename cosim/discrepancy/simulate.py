@@ -9,7 +9,6 @@ Mill: batch runs of whole segments (fed mass / segment mass) at each rotor speed
 runs are not simulated (without material the DEM's shaft power is zero: the model's no-load
 power is the effects' loss alone).
 """
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -139,13 +138,9 @@ def run_items(executor, store: RunStore, items, desc):
     return got
 
 
-def compression_values(result_curve, effects=None):
+def compression_values(result_curve):
     """Curve features of one stored compression run (the stored curve is the recorded one:
     the run's own effects are in it)."""
     from cosim.discrepancy.features import curve_features
-    res, curve = result_curve
-    d, f = curve["displacement_mm"], curve["force_upper_N"]
-    if effects:
-        dm, f = effects_lib.transform_curve(effects, np.asarray(d) * 1e-3, f)
-        d = dm * 1e3
-    return curve_features(d, f)
+    _, curve = result_curve
+    return curve_features(curve["displacement_mm"], curve["force_upper_N"])

@@ -15,9 +15,9 @@
    at every measured condition; the gap (RMS z) before and after per experiment on the
    fitted and held-out conditions, from full runs only.
 """
-import json
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -206,7 +206,6 @@ def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mil
                         discrepancy=dict(effect=name, parameters=f["effects"][name],
                                          strength_scale=f["strength_scale"],
                                          measured=str(measured_dir)))
-            from dataclasses import replace
             new = replace(new, meta=meta)
             path = out / f"root_model_with_{name}.json"
             save_root_model(new, path)
