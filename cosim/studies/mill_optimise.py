@@ -38,6 +38,10 @@ optimum: on a flat objective the verification (2 seeds, 5-8 % scatter) cannot te
 optima a few per cent apart. At an active constraint the simulation's mean falls on
 either side of the limit about equally often; ``constraint_backoff`` tightens the
 surrogate constraints by that many standard errors when the simulation must meet them.
+When a back-off is set, a round agrees but the verification mean still breaks a
+constraint, and rounds remain, the next round re-solves with the back-off raised by the
+excess in standard errors (at least one); the result is the last round that agreed and met the constraints (else the last that
+agreed, else the last), so a later round that disagrees never undoes a verified one.
 
 The single seam to the simulation is the callable ``evaluate(points, seeds) -> records``
 (see ``Study``); ``synthetic_evaluator`` is an analytic stand-in with the mill's physics
@@ -996,7 +1000,7 @@ def _run_problem(study, spec, bounds, seeds_fit, seeds_verify, max_rounds, backo
     """
     study.run(initial_points, seeds_fit, "fit", 1)
     rounds, notes = [], []
-    result = None
+    results = []                     # (round record, surrogates) of every solved round
     centre = radius = None           # the weighted refit after a disagreement
     n_verify = len(seeds_verify)
     for r in range(1, max_rounds + 1):
@@ -1112,10 +1116,25 @@ def _run_problem(study, spec, bounds, seeds_fit, seeds_verify, max_rounds, backo
               "surrogate_models": {k: s.model for k, s in surs.items()},
               "surrogate_fit": fit_text, "notes": rnotes, "n_evaluations": study.n_evaluations}
         rd["status"] = "agree" if rd["agreed"] else "disagree"
+        rd["constraint_backoff"] = backoff
         rounds.append(rd)
-        result = (rd, surs)
+        results.append((rd, surs))
         if rd["agreed"]:
-            break
+            if rd["constraints_hold"] or r == max_rounds or backoff <= 0:
+                break
+            # a back-off was asked for (the simulation must meet the constraints), the
+            # surrogate agrees within the noise, yet the verification mean breaks a
+            # constraint: re-solve (the verification runs join the fit) with the back-off
+            # raised by the excess in standard errors, at least one
+            excess = max((abs(c["mean"] - c["limit"]) / rd["verification"][f]["se"]
+                          for f, c in rd["constraints_in_simulation"].items()
+                          if not c["holds"] and rd["verification"][f]["se"] > 0), default=0.0)
+            backoff = backoff + max(1.0, float(excess))
+            rd["status"] = "agree, constraint not met in the simulation: backing off"
+            notes.append(f"round {r}: the surrogate agreed but a constraint failed on the "
+                         f"verification mean; constraint back-off raised to {backoff:g} "
+                         "standard errors")
+            continue
         if r < max_rounds:
             n_before = study.n_evaluations
             study.run(_refinement_points(point, bounds), seeds_fit, "fit", r + 1)
@@ -1125,9 +1144,15 @@ def _run_problem(study, spec, bounds, seeds_fit, seeds_verify, max_rounds, backo
                 break
             centre = point
             radius = 0.5 if radius is None else max(radius * 0.7, 0.15)
-    if result is None:
+    if not results:
         raise RuntimeError(f"{spec.problem}: no round produced a solution")
-    rd, surs = result
+    # the last round that agreed and met the constraints, else the last that agreed, else
+    # the last: a later round can disagree (a refit moves), and must not undo a verified one
+    rd, surs = next((x for x in reversed(results) if x[0]["agreed"] and x[0]["constraints_hold"]),
+                    next((x for x in reversed(results) if x[0]["agreed"]), results[-1]))
+    if rd is not results[-1][0]:
+        notes.append(f"the result is round {rd['round']}'s, the last that "
+                     f"{'agreed and met the constraints' if rd['constraints_hold'] else 'agreed'}")
     status = "verified" if rd["agreed"] else "unverified"
     agree_text = ("surrogate and simulation agree" if rd["agreed"] else
                   f"surrogate and simulation still disagree after {len(rounds)} rounds")

@@ -89,11 +89,16 @@ def test_sweep_killed_midway_resumes_to_the_same_csv(fmu_path, tmp_path):
 
 @pytest.mark.integration
 def test_speed_optimisation_through_the_fmu_meets_its_constraints_in_the_fmu(fmu_path, tmp_path):
+    """With the main job's two-standard-error back-off (without one the verification mean
+    at an active constraint falls on either side of the limit about equally often, and the
+    optimiser raises it when it proves too small), the optimum meets both constraints in
+    the FMU's own verification runs."""
     out = tmp_path / "opt"
     args = [sys.executable, "-m", "cosim.studies.mill_optimise", "--out", str(out), "--problems",
             "speed", "--fmu", str(fmu_path), "--at-time", "0.03", "--feed-mass", "0.003",
             "--param", "segment_pool=1", "--n-initial", "3", "--rpm-min", "2000", "--rpm-max",
             "3500", "--eta-required", "0.15", "--power-limit", "450", "--max-rounds", "3",
+            "--backoff", "2",
             "--workers", "2"]
     r = subprocess.run(args, cwd=REPO, env=fmu_env(), capture_output=True, text=True, timeout=1200)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

@@ -366,3 +366,24 @@ def test_an_evaluator_that_loses_records_is_caught():
 
     with pytest.raises(ValueError, match="evaluate returned 9 records for 5 points x 2 seeds"):
         mo.optimise_speed(lossy)
+
+
+@pytest.mark.parametrize("seed_offset", [2, 5, 6])
+def test_a_backoff_too_small_for_the_simulation_is_raised_until_the_constraint_holds(seed_offset):
+    """eta >= 0.6 binds and a back-off of 0.1 standard errors is asked for: in these noise
+    realisations the round-1 optimum agrees with the surrogate but its verification mean
+    falls below 0.6; the next round re-solves with the back-off raised by the excess (at
+    least one standard error) and its verification meets the constraint."""
+    mill = mo.synthetic_evaluator(seed_offset=seed_offset)
+    r = mo.optimise_speed(mill, eta_required=0.6, power_limit_W=1500.0, constraint_backoff=0.1)
+    first, last = r["rounds"][0], r["rounds"][-1]
+    assert first["agreed"] and not first["constraints_hold"]
+    v1 = first["verification"]["eta"]
+    assert last["constraint_backoff"] >= 0.1 + max(1.0, (0.6 - v1["mean"]) / v1["se"]) - 1e-9
+    assert r["status"] == "verified" and r["constraints_hold"]
+    assert r["verification"]["eta"]["mean"] >= 0.6
+    assert r["optimum"]["rotor_speed_rpm"] > first["optimum"]["rotor_speed_rpm"]
+    # without a back-off the user asked for the unbiased optimum: no repair round
+    r0 = mo.optimise_speed(mo.synthetic_evaluator(seed_offset=seed_offset), eta_required=0.6,
+                           power_limit_W=1500.0)
+    assert r0["n_rounds"] == 1 and not r0["constraints_hold"]
