@@ -142,6 +142,12 @@ PARAMETERS = [
      "what passes the screen: 'fragments' (fragments of at most one element pass whole) or "
      "'fines' (only material finer than the aperture, by the sub-grid fines law of "
      "model/parameters/fines_law.json; breakage_rate is then the mass through the screen)"),
+    ("fidelity", "String", "", None, None, "dem",
+     "'dem' (the bonded-particle DEM) or 'reduced' (the batch grinding equation with the DEM's "
+     "breakage kinetics, model/parameters/mill_reduced.json: the same inputs and outputs, "
+     "breakage_rate = mass through the screen / fed, milliseconds per second of milling; "
+     "default design and element size only; breakage_rate_fragments, intact_bond_fraction "
+     "and stage are not modelled: NaN->0, 1, 0)"),
     ("rotational_inertia_scale", "Real", "1", 0.0, 100.0, 1.0,
      "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
      "rotational time-step limit); 0: automatic, rotation limits the step no more than "
@@ -323,6 +329,8 @@ class AstragalusHammerMill(Fmi2Slave):
                     bad.append(f"parameter {name} = {v!r} is not a string")
                 elif name == "screen_model" and v not in ("fragments", "fines"):
                     bad.append(f"parameter screen_model = {v!r}; allowed: 'fragments', 'fines'")
+                elif name == "fidelity" and v not in ("dem", "reduced"):
+                    bad.append(f"parameter fidelity = {v!r}; allowed: 'dem', 'reduced'")
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             if ok and typ == "Integer":
@@ -347,8 +355,9 @@ class AstragalusHammerMill(Fmi2Slave):
             self.mill = self._build()
             self._read(self.mill.observe())
             self.t_fmu = 0.0
-            self.log(f"hammer mill ready: {self.mill.sim.n_particles} elements in the pool, "
-                     f"dt = {self.mill.dt:.3e} s, model package {dest}", Fmi2Status.ok)
+            what = (self.mill.describe() if hasattr(self.mill, "describe") else
+                    f"{self.mill.sim.n_particles} elements in the pool, dt = {self.mill.dt:.3e} s")
+            self.log(f"hammer mill ready: {what}, model package {dest}", Fmi2Status.ok)
         except Exception as e:  # never into pythonfmu: logged, every doStep discards
             self._fail(self._describe(e, "initialisation"))
 
@@ -434,7 +443,8 @@ class AstragalusHammerMill(Fmi2Slave):
     def _get_fmu_state(self):
         return dict(format=STATE_FORMAT, values=self._values(), t_start=self.t_start,
                     t_fmu=self.t_fmu, problems=list(self.problems), warned_pool=self._warned_pool,
-                    mill=self.mill.get_state() if self.mill is not None else None)
+                    mill=self.mill.get_state() if self.mill is not None else None,
+                    mill_kind=type(self.mill).__name__ if self.mill is not None else None)
 
     def _set_fmu_state(self, state):
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
@@ -446,6 +456,10 @@ class AstragalusHammerMill(Fmi2Slave):
         self._warned_pool = state["warned_pool"]
         if state["mill"] is None:
             self.mill = None
+        elif state.get("mill_kind") == "ReducedMill":
+            if self.mill is None or type(self.mill).__name__ != "ReducedMill":
+                self.mill = self._build()
+            self.mill.restore(state["mill"])
         else:
             from model.scenarios.mill import HammerMill
             self.mill = HammerMill.from_state(
@@ -476,9 +490,12 @@ def build_mill(values, log=None):
     by the studies' direct runs, so both are the same code path."""
     from model.parameters import load_root_model
     from model.scenarios.mill import HammerMill, MillSettings
-    v = dict(parameter_defaults() if set(values) != {p[0] for p in PARAMETERS} else {})
+    defaults = parameter_defaults()
+    v = dict(defaults if set(values) != {p[0] for p in PARAMETERS} else {})
     v.update(values)
     root = load_root_model(v["root_model_file"] or None)
+    if str(v.get("fidelity") or "dem") == "reduced":
+        return build_reduced_mill(root, v, defaults, log)
     changes = {GEOMETRY_KEYS[k]: (int(v[k]) if k == "hammer_count" else float(v[k]))
                for k in GEOMETRY_KEYS}
     s = MillSettings(feed_mode="controlled", n_segments=int(v["segment_pool"]),
@@ -492,6 +509,34 @@ def build_mill(values, log=None):
                      rotational_inertia_scale=(float(v["rotational_inertia_scale"])
                                                if float(v["rotational_inertia_scale"]) > 0 else "auto"))
     return HammerMill(root, s, log=log)
+
+
+def build_reduced_mill(root, v, defaults, log=None):
+    """The reduced-order mill (``fidelity = "reduced"``): calibrated for the default design
+    and element size, so any other value of those is refused by name."""
+    from model import effects
+    from model.scenarios.mill.feed import segment_mass_kg
+    from model.scenarios.mill.population_balance import ReducedMill, load_reduced
+    from model.validation import ParameterError
+    from model.scenarios.mill.kinetics import root_digest
+    model = load_reduced()
+    want = model.meta.get("root_model_digest")
+    if want and root_digest(root) != want:
+        raise ParameterError(
+            f"parameter root_model_file = {v['root_model_file']!r}: fidelity 'reduced' is "
+            f"calibrated for the root model {model.meta.get('root_model')!r} only; use fidelity "
+            f"'dem', or calibrate the reduced model for this root (python -m "
+            f"model.scenarios.mill.kinetics --root-model FILE)")
+    for k in list(GEOMETRY_KEYS) + ["element_radius_m"]:
+        if abs(float(v[k]) - float(defaults[k])) > 1e-12 * max(1.0, abs(float(defaults[k]))):
+            raise ParameterError(
+                f"parameter {k} = {v[k]!r}: fidelity 'reduced' is calibrated for the default "
+                f"design and element size only ({k} = {defaults[k]!r}); use fidelity 'dem', or "
+                f"calibrate the reduced model for it (python -m model.scenarios.mill.kinetics)")
+    return ReducedMill(model, segment_mass_kg(root), int(v["segment_pool"]),
+                       float(v["max_rotor_speed_rpm"]),
+                       loss=(lambda w: effects.power_loss_W(root.effects, w)) if root.effects else None,
+                       log=log)
 
 
 def outputs_from_row(row):

@@ -13,6 +13,9 @@ Cases
   step's profile (microseconds per kernel, ``model.engine.profile``).
 - mill_former: the same with the former settings (time-step share 0.15, no inertia
   scaling, no wall culling), measured in the same run for the side-by-side comparison.
+- mill_reduced: the reduced-order mill (batch grinding with the DEM's kinetics,
+  ``model/parameters/mill_reduced.json``): the study's 30 s in 0.1 s co-simulation steps
+  at 2840 r/min with a feed pulse; prints the wall time and the real-time factor.
 """
 import argparse
 import json
@@ -98,9 +101,27 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
                 load_average_1min=round(os.getloadavg()[0], 2))
 
 
+def _mill_reduced_case():
+    from model.parameters import load_root_model
+    from model.scenarios.mill.feed import segment_mass_kg
+    from model.scenarios.mill.population_balance import ReducedMill, load_reduced
+    model = load_reduced()
+    m = ReducedMill(model, segment_mass_kg(load_root_model()), 10, model.max_speed_rpm)
+    t = time.perf_counter()
+    for k in range(1, 301):
+        m.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.0263 if k <= 10 else 0.0)
+        row = m.step_to(0.1 * k)
+    wall = time.perf_counter() - t
+    return dict(case="mill_reduced", particles=0, bonds=0, threads=1, steps=300,
+                simulated_s=30.0, wall_s=round(wall, 4), real_time_factor=wall / 30.0,
+                eta_at_30_s=round(row["eta"], 4), classes=model.n_classes)
+
+
 def bench_case(case, threads, steps=2000, warmup=200):
     import numba
     numba.set_num_threads(threads)
+    if case == "mill_reduced":
+        return _mill_reduced_case()
     if case in ("mill", "mill_former"):
         return _mill_case(threads, former=case == "mill_former")
     if case == "compression_test":
@@ -128,12 +149,14 @@ def bench_case(case, threads, steps=2000, warmup=200):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.bench")
-    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill,mill_former")
+    ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill,"
+                                       "mill_former,mill_reduced")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)
     for case in a.cases.split(","):
-        ths = [2] if case == "compression_test" else [int(t) for t in a.threads.split(",")]
+        ths = ([2] if case == "compression_test" else [1] if case == "mill_reduced" else
+               [int(t) for t in a.threads.split(",")])
         for th in ths:
             print(json.dumps(bench_case(case, th, a.steps)), flush=True)
     return 0

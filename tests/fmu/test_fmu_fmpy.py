@@ -159,3 +159,45 @@ def test_the_fines_screen_model_reports_the_mass_through_the_screen(fmu_path, tm
     assert np.all(np.diff(eta) >= -1e-12)
     np.testing.assert_allclose(eta[fed > 0], passed[fed > 0] / fed[fed > 0], rtol=1e-9)
     assert np.all(np.array(r["breakage_rate_fragments"]) >= 0)
+
+
+def test_the_reduced_fidelity_runs_the_study_horizon_and_matches_the_library(fmu_path, tmp_path):
+    """fidelity = 'reduced' in fmpy: a 20.5 g-like feed pulse, then 30 s of milling at the
+    study's speed in 0.5 s steps (well under a second of wall time per simulated minute);
+    breakage_rate = mass through the screen / fed, never decreasing, equal to the reduced
+    model of the library run on the same inputs; a design it was not calibrated for is
+    refused by name."""
+    code = f"""
+    import json, time
+    from cosim.fmu_driver import run_fmpy
+    inp = [(0.0, {{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 0.0263}}), (1.0, {{"feed_rate_kg_s": 0.0}})]
+    w = time.perf_counter()
+    r = run_fmpy({str(fmu_path)!r}, dict(fidelity="reduced"), inp, stop_time_s=30.0, step_s=0.5)
+    wall = time.perf_counter() - w
+    r = {{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items() if k != "log"}}
+    from model.scenarios.mill.population_balance import ReducedMill, load_reduced
+    from model.scenarios.mill.feed import segment_mass_kg
+    from model.parameters import load_root_model
+    m = ReducedMill(load_reduced(), segment_mass_kg(load_root_model()), 10, 4000.0)
+    lib = []
+    for k in range(1, 61):
+        t = 0.5 * k
+        m.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.0263 if t <= 1.0 else 0.0)
+        lib.append(m.step_to(t)["eta_fed"])
+    b = run_fmpy({str(fmu_path)!r}, dict(fidelity="reduced", hammer_count=6), inp, stop_time_s=1.0, step_s=0.5)
+    bad = dict(status=b["status"], log=[str(x) for x in b["log"]])
+    print(json.dumps(dict(r=r, wall=wall, lib=lib, bad=bad)))
+    """
+    out, _ = run_script(code, tmp_path)
+    r = out["r"]
+    eta = np.array(r["breakage_rate"])
+    fed = np.array(r["fed_mass_kg"])
+    assert fed[-1] == pytest.approx(0.0263, rel=1e-9)
+    assert np.all(np.diff(eta) >= -1e-12) and 0.0 < eta[-1] <= 1.0
+    np.testing.assert_allclose(eta[1:], out["lib"], rtol=1e-9, atol=1e-12)
+    passed = np.array(r["discharged_mass_kg"])
+    np.testing.assert_allclose(eta[fed > 0], passed[fed > 0] / fed[fed > 0], rtol=1e-9)
+    assert np.all(np.array(r["shaft_power_W"])[1:] > 0)
+    assert out["wall"] < 30.0
+    assert out["bad"]["status"] != "ok"
+    assert any("hammer_count" in m and "reduced" in m for m in out["bad"]["log"]), out["bad"]

@@ -61,6 +61,21 @@ def load_fines_law(path=None, element_radius_m=None) -> FinesLaw:
         f"model.scenarios.mill.fines_calibration --element-radius {element_radius_m:g}")
 
 
+#: width of the kinetics bins (s)
+KINETICS_BIN_S = 1e-3
+
+
+def broken_from_change(change_kg, b):
+    """Mass broken out of each class from the change of the class masses that breakage
+    made: change_k = -broken_k + sum_{j<k} b_kj broken_j, solved coarse to fine (the
+    finest class does not break)."""
+    K = len(change_kg)
+    broken = np.zeros(K)
+    for k in range(K - 1):
+        broken[k] = -change_kg[k] + float(b[k, :k] @ broken[:k])
+    return np.maximum(broken, 0.0)
+
+
 class FinesMixin:
     """The fines methods of ``HammerMill`` (model.scenarios.mill.mill)."""
 
@@ -83,12 +98,38 @@ class FinesMixin:
         self.fines_impacts = 0
         self.fines_removed = 0
         sim.record_impacts = True
+        # breakage kinetics as the DEM realises them, in bins of KINETICS_BIN_S (the
+        # reduced-order model's calibration, model.scenarios.mill.population_balance):
+        # per bin [t0, duration, impacts, energy J, mass broken out of each class (kg),
+        # class masses in the chamber x time (kg s), mass passed (kg)]
+        self.kinetics_bins = []
 
-    def _fines_step(self):
-        """Apply this chunk's impacts, then let the fines of elements at the screen pass."""
+    def _kinetics_bin(self):
+        K = self.fines.classes.n
+        t = self.sim.time_s
+        bins = self.__dict__.setdefault("kinetics_bins", [])   # states of older versions
+        b = bins[-1] if bins else None
+        if b is None or t >= b["t0_s"] + KINETICS_BIN_S - 1e-12:
+            b = dict(t0_s=KINETICS_BIN_S * math.floor(t / KINETICS_BIN_S + 1e-9), duration_s=0.0,
+                     impacts=0, energy_J=0.0, broken_kg=np.zeros(K), class_kg_s=np.zeros(K),
+                     passed_kg=0.0, removed_kg=0.0, selection_kg=np.zeros(K))
+            bins.append(b)
+        return b
+
+    def _fines_step(self, dt_s=0.0, energy_J=0.0):
+        """Apply this chunk's impacts (the chunk ran ``dt_s`` and put ``energy_J`` into the
+        material), then let the fines of elements at the screen pass."""
         sim = self.sim
         log = sim.take_impacts()
         p, q = log["particle"], log["partner"]
+        kb = self._kinetics_bin()
+        act = np.flatnonzero(sim.active)
+        # the grinding chamber's hold-up: elements inside the ring (not yet falling in the chute)
+        act = act[np.hypot(sim.pos[act, 0], sim.pos[act, 2]) < self.parts.chamber_radius_m]
+        if dt_s > 0 and act.size:
+            kb["duration_s"] += dt_s
+            kb["energy_J"] += energy_J
+            kb["class_kg_s"] += (sim.mass[act][:, None] * self.fines_frac[act]).sum(axis=0) * dt_s
         if len(p):
             # a contact between two elements joined by an intact bond is the piece's own
             # internal stress (its elements touch and part as it vibrates), not an impact
@@ -98,7 +139,18 @@ class FinesMixin:
                                    sim.bond_j[ok] * n + sim.bond_i[ok]])
             bonded = (q >= 0) & np.isin(p * n + np.maximum(q, 0), keys)
             use = ~bonded
+            hit = np.unique(p[use])
+            before = sim.mass[hit][:, None] * self.fines_frac[hit]
             self.fines.apply(self.fines_frac, p[use], log["specific_energy_J_kg"][use])
+            change = (sim.mass[hit][:, None] * self.fines_frac[hit] - before).sum(axis=0)
+            kb["broken_kg"] += broken_from_change(change, self.fines.b)
+            # what each impact would break of a class, weighted by the element's mass: the
+            # impact-energy spectrum's selection rate, defined also for classes still empty
+            W = log["specific_energy_J_kg"][use][:, None]
+            fm = self.fines
+            sel = -np.expm1(-fm.f_x[None, :] * np.maximum(0.0, W - np.minimum(fm.w_min, 1e300)[None, :]))
+            kb["selection_kg"] = kb.get("selection_kg", 0.0) + (sim.mass[p[use]][:, None] * sel).sum(axis=0)
+            kb["impacts"] += int(use.sum())
             self.fines_impacts += int(use.sum())
             self.fines_bonded_contacts = getattr(self, "fines_bonded_contacts", 0) + int(bonded.sum())
         cand = self._screen_candidates()
@@ -113,6 +165,7 @@ class FinesMixin:
         m = sim.mass[idx]
         dm = m * self.fines_frac[idx, K - 1]
         self.passed_kg[K - 1] += math.fsum(dm)
+        kb["passed_kg"] += math.fsum(dm)
         keep = 1.0 - self.fines_frac[idx, K - 1]
         new_m = m - dm
         self.fines_frac[idx, K - 1] = 0.0
@@ -125,6 +178,7 @@ class FinesMixin:
         if out.any():
             gone = idx[out]
             self.retained_kg += (new_m[out][:, None] * self.fines_frac[gone]).sum(axis=0)
+            kb["removed_kg"] += float(new_m[out].sum())
             sim.mass[gone] = new_m[out]
             sim.deactivate(gone)
             self.fines_removed += int(gone.size)

@@ -184,9 +184,10 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
             L0 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
             sim.run(k, chunk_steps=k)
             L1 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
-            self.energy_J += self.omega * (L0 - L1) + self.power_loss_W(self.omega) * k * self.dt
+            work = self.omega * (L0 - L1)
+            self.energy_J += work + self.power_loss_W(self.omega) * k * self.dt
             if getattr(self, "fines_on", False):
-                self._fines_step()
+                self._fines_step(k * self.dt, work)
             else:
                 self._discharge()
             if bar is not None:

@@ -70,3 +70,48 @@ def test_the_screen_model_is_checked():
     with pytest.raises(ParameterError, match="screen_model"):
         from model.scenarios.mill import HammerMill
         HammerMill(None, MillSettings(screen_model="sieve"))
+
+
+def test_kinetics_bins_account_for_every_impact_breakage_and_pass(run):
+    """The bins of the breakage kinetics (the reduced model's calibration) add up to the
+    run's own totals, and class by class: fed - broken out + broken in = chamber + retained
+    (+ passed for the finest), to round-off."""
+    from model.scenarios.mill.kinetics import kinetics_from_bins, rates
+    m = run.mill
+    tot = kinetics_from_bins(m.kinetics_bins, 0.0)
+    assert tot["impacts"] == m.fines_impacts
+    assert tot["passed_kg"] == pytest.approx(m.passed_kg.sum(), rel=1e-12)
+    # time counts from when material is inside the ring (the segment falls down the chute first)
+    assert 0.25 * DURATION < tot["duration_s"] <= DURATION + 1e-12
+    led = m.fines_ledger()
+    br = tot["broken_kg"]
+    balance = led["fed_kg"] - br + m.fines.b @ br
+    end = led["chamber_kg"] + led["retained_kg"] + led["passed_kg"]
+    np.testing.assert_allclose(balance, end, rtol=0, atol=1e-12 * led["fed_kg"].sum())
+    r = rates(tot)
+    S = r["selection_per_s"]
+    assert np.all(S[:-1] > 0) and S[-1] == 0.0
+    # larger pieces break more easily per impact (the law's size-dependent threshold)
+    assert np.all(np.diff(S[:-1]) < 0)
+    assert r["screen_rate_per_s"] > 0 and r["specific_power_W_kg"] > 0
+
+
+def test_the_reduced_model_from_the_runs_kinetics_follows_the_dem(run):
+    """The batch grinding equation with the rates of this run's second half, started from
+    its state at the half, gives the mass through the screen at the end within 20 % of the
+    DEM's (the check of the first-order form on a short horizon; python -m
+    cosim.studies.mill_horizon --check compares over a second)."""
+    from model.scenarios.mill.kinetics import (batch_grinding_from_rates, kinetics_from_bins,
+                                               rates, record_from_result)
+    from model.scenarios.mill.population_balance import predict_eta, state_from_record
+    rec = record_from_result(run)
+    t_a = 0.5 * DURATION
+    r = rates(kinetics_from_bins(rec["bins"], t_a))
+    rpm = rec["rotor_speed_rpm"]
+    model = batch_grinding_from_rates(rec["classes"], rec["progeny"], [(rpm, r)])
+    x, fed = state_from_record(model, rec, t_a)
+    eta_a = x[model.n_classes] / fed
+    eta_end = predict_eta(model, x, t_a, [DURATION], rpm, fed)[0]
+    dem_end = run.series["eta"][-1]
+    assert dem_end > 1.5 * eta_a                    # the half is not already done
+    assert eta_end - eta_a == pytest.approx(dem_end - eta_a, rel=0.2)

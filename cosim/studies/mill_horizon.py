@@ -1,0 +1,181 @@
+"""The study's horizon (5 to 30 s) with the reduced-order mill, and its check against the DEM.
+
+    python -m cosim.studies.mill_horizon --rotor-speed 2840 --until 30 [--out DIR]
+        [--fed-mass 0.0263] [--model model/parameters/mill_reduced.json] [--check RUNS_DIR]
+
+Prints the breakage rate (mass through the 0.5 mm screen / mass fed) at 5, 10, ..., the
+horizon and the specific energy, from the batch grinding equation with the DEM's own
+breakage kinetics (``model.scenarios.mill.population_balance``); writes ``horizon.csv``,
+``horizon.json`` and ``horizon.png``. ``--check RUNS_DIR`` (the ``--runs`` folder of the
+calibration, ``python -m model.scenarios.mill.kinetics``) compares it with every stored DEM
+run at that speed that is longer than the calibration window: the reduced model starts from
+the DEM's state at the window's start (class masses in the chamber, mass passed; material
+not yet in the chamber in the coarsest class) and runs on; ``check.csv`` and ``check.png``
+hold eta(t) of both, with the DEM's seed scatter.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from model.scenarios.mill.population_balance import (batch_curve, load_reduced, predict_eta,
+                                                     state_from_record)
+from model.validation import ParameterError
+
+FED_MASS_KG = 0.0263        # the default batch: 5 segments of the calibrated root
+
+
+def horizon(model, rotor_speed_rpm, until_s, fed_kg=FED_MASS_KG, every_s=5.0, loss_W=0.0):
+    """Rows at every ``every_s`` up to ``until_s`` (and a fine curve for the plot)."""
+    if until_s <= 0:
+        raise ParameterError(f"until_s = {until_s:g} s must be > 0")
+    marks = [every_s * k for k in range(1, int(math.floor(until_s / every_s + 1e-9)) + 1)]
+    if not marks or marks[-1] < until_s - 1e-9:
+        marks.append(until_s)
+    rows = batch_curve(model, fed_kg, marks, rotor_speed_rpm, loss_W)
+    fine = batch_curve(model, fed_kg, np.linspace(0.0, until_s, 301), rotor_speed_rpm, loss_W)
+    return rows, fine
+
+
+def check_against_dem(model, runs_dir, rotor_speed_rpm):
+    """Reduced model from each long DEM run's state at the calibration window's start, and
+    both eta(t) on the DEM's output times; the DEM's seed mean and sd."""
+    t_a = float(model.meta.get("window_s", [0.06, 0.2])[0])
+    t_cal = float(model.meta.get("window_s", [0.06, 0.2])[1])
+    recs = []
+    for p in sorted(Path(runs_dir).glob("kinetics_*.json")):
+        r = json.loads(p.read_text())
+        if abs(r["rotor_speed_rpm"] - rotor_speed_rpm) < 1e-6 and r["duration_s"] > t_cal + 1e-9:
+            recs.append(r)
+    if not recs:
+        raise ParameterError(f"no DEM run at {rotor_speed_rpm:g} r/min longer than the "
+                             f"calibration window ({t_cal:g} s) in {runs_dir}: run python -m "
+                             f"model.scenarios.mill.kinetics --long {rotor_speed_rpm:g}:1.0 "
+                             f"--runs {runs_dir}")
+    T = min(r["duration_s"] for r in recs)
+    t = np.array([x for x in recs[0]["series"]["time_s"] if t_a - 1e-12 <= x <= T + 1e-12])
+    dem = np.array([np.interp(t, r["series"]["time_s"], r["series"]["eta"]) for r in recs])
+    red = []
+    for r in recs:
+        x, fed = state_from_record(model, r, t_a)
+        red.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed))
+    red = np.array(red)
+    sd = dem.std(axis=0, ddof=1) if len(recs) > 1 else np.full(t.size, math.nan)
+    return dict(time_s=t, dem_eta=dem, reduced_eta=red, dem_mean=dem.mean(axis=0), dem_sd=sd,
+                reduced_mean=red.mean(axis=0), seeds=[r["seed"] for r in recs], t_from_s=t_a,
+                calibration_until_s=t_cal)
+
+
+def _plot_horizon(fine, rows, rpm, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot([r["time_s"] for r in fine], [100 * r["eta"] for r in fine], "-", color="tab:blue",
+            label="reduced model (DEM kinetics)")
+    ax.plot([r["time_s"] for r in rows], [100 * r["eta"] for r in rows], "o", color="tab:blue")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("breakage rate: mass through the 0.5 mm screen (%)")
+    ax.set_title(f"batch at {rpm:g} r/min")
+    ax.set_ylim(0, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_check(chk, rpm, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    t = chk["time_s"]
+    for i, sd in enumerate(chk["seeds"]):
+        ax.plot(t, 100 * chk["dem_eta"][i], "-", color="0.4", lw=1,
+                label="DEM (seeds)" if i == 0 else None)
+        ax.plot(t, 100 * chk["reduced_eta"][i], "--", color="tab:blue", lw=1.2,
+                label="reduced model from the DEM's state" if i == 0 else None)
+    ax.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
+               label="calibration window")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("breakage rate (%)")
+    ax.set_title(f"reduced model against the DEM, {rpm:g} r/min")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_horizon",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rotor-speed", type=float, default=2840.0, help="r/min")
+    ap.add_argument("--until", type=float, default=30.0, help="horizon (s)")
+    ap.add_argument("--every", type=float, default=5.0, help="report interval (s)")
+    ap.add_argument("--fed-mass", type=float, default=FED_MASS_KG, help="batch mass (kg)")
+    ap.add_argument("--model", help="reduced model file (default: model/parameters/mill_reduced.json)")
+    ap.add_argument("--out", default="runs/mill_horizon", help="output folder")
+    ap.add_argument("--check", help="folder of the calibration's DEM runs: compare with the long ones")
+    a = ap.parse_args(argv)
+    try:
+        model = load_reduced(a.model)
+        rows, fine = horizon(model, a.rotor_speed, a.until, a.fed_mass, a.every)
+        chk = check_against_dem(model, a.check, a.rotor_speed) if a.check else None
+    except ParameterError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"batch of {a.fed_mass * 1e3:.1f} g at {a.rotor_speed:g} r/min (reduced model, "
+          f"calibrated at {', '.join(f'{s:g}' for s in model.speeds_rpm[1:])} r/min):")
+    print("  time (s)   eta (%)   mean power (W)   specific energy (kWh/t)")
+    for r in rows:
+        print(f"  {r['time_s']:8.1f}   {100 * r['eta']:7.2f}   {r['mean_power_W']:14.1f}   "
+              f"{r['specific_energy_kWh_t']:10.2f}")
+    with open(out / "horizon.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time_s", "eta", "mean_power_W", "specific_energy_kWh_t", "chamber_mass_kg"])
+        for r in fine:
+            w.writerow([r["time_s"], r["eta"], r["mean_power_W"], r["specific_energy_kWh_t"],
+                        r["chamber_mass_kg"]])
+    info = dict(rotor_speed_rpm=a.rotor_speed, until_s=a.until, fed_mass_kg=a.fed_mass,
+                model=str(a.model or "model/parameters/mill_reduced.json"),
+                model_meta={k: v for k, v in model.meta.items() if k not in ("runs", "pooled")},
+                at=[{k: v for k, v in r.items() if k != "class_mass_kg"} for r in rows])
+    _plot_horizon(fine, rows, a.rotor_speed, out / "horizon.png")
+    if chk is not None:
+        with open(out / "check.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time_s", "dem_eta_mean", "dem_eta_sd", "reduced_eta_mean"]
+                       + [f"dem_eta_seed{s}" for s in chk["seeds"]]
+                       + [f"reduced_eta_seed{s}" for s in chk["seeds"]])
+            for i, t in enumerate(chk["time_s"]):
+                w.writerow([t, chk["dem_mean"][i], chk["dem_sd"][i], chk["reduced_mean"][i]]
+                           + list(chk["dem_eta"][:, i]) + list(chk["reduced_eta"][:, i]))
+        _plot_check(chk, a.rotor_speed, out / "check.png")
+        diff = np.abs(chk["reduced_mean"] - chk["dem_mean"])
+        info["check"] = dict(seeds=chk["seeds"], until_s=float(chk["time_s"][-1]),
+                             max_abs_difference=float(diff.max()),
+                             mean_dem_seed_sd=float(np.nanmean(chk["dem_sd"])),
+                             eta_dem_end=float(chk["dem_mean"][-1]),
+                             eta_reduced_end=float(chk["reduced_mean"][-1]))
+        c = info["check"]
+        print(f"check against the DEM ({len(chk['seeds'])} seeds, to {c['until_s']:g} s): "
+              f"eta {100 * c['eta_dem_end']:.1f} % (DEM) against {100 * c['eta_reduced_end']:.1f} % "
+              f"(reduced); largest difference {100 * c['max_abs_difference']:.1f} points, DEM "
+              f"seed sd {100 * c['mean_dem_seed_sd']:.1f} points on average")
+    (out / "horizon.json").write_text(json.dumps(info, indent=1, default=float) + "\n")
+    print(f"outputs: {out}/horizon.csv, horizon.json, horizon.png" + (", check.csv, check.png" if chk else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""The DEM mill's breakage kinetics, and the reduced-order model's calibration from them.
+
+    python -m model.scenarios.mill.kinetics [--speeds 1500,2840,3600] [--seeds 0,1]
+        [--duration 0.2] [--out model/parameters/mill_reduced.json]
+
+Runs batch mills in ``screen_model="fines"`` (the default batch of 5 segments) at each speed
+and seed and reads their kinetics bins (``FinesMixin.kinetics_bins``: impacts, the mass
+each impact would break per class, the mass broken, the chamber's class masses x time, the
+mass passed and the shaft work, per millisecond). Over the window from ``WINDOW_FROM``
+(the batch is in the chamber) to the end, pooled over the seeds:
+
+* S_k = sum_impacts m_i s_k(W_i) / integral of the chamber mass dt  (1/s)
+* D   = mass passed / integral of the fines held in the chamber dt   (1/s)
+* c   = shaft work on the material / integral of the chamber mass dt  (W/kg)
+
+with their seed-to-seed spread. The realised selection (mass broken out of class k over
+the integral of class k's mass) is stored beside S as a check of the first-order form.
+Writes the ``BatchGrinding`` table (``model.scenarios.mill.population_balance``) with its
+provenance: runs, settings, git commit, wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from model.parameters import load_root_model
+from model.scenarios.mill.population_balance import REDUCED_FILE, BatchGrinding
+from model.validation import ParameterError
+
+#: the window starts when the batch is in the chamber: at the default feed (5 segments 4 ms
+#: apart, down the chute at 2 m/s) the last reaches the rotor by about 0.05 s
+WINDOW_FROM_S = 0.06
+
+
+def kinetics_from_bins(bins, t_from_s, t_to_s=math.inf):
+    """Sums of the bins starting in [t_from_s, t_to_s) and the rates they give."""
+    sel = [b for b in bins if t_from_s - 1e-12 <= b["t0_s"] < t_to_s - 1e-12]
+    if not sel:
+        raise ParameterError(f"no kinetics bins in [{t_from_s:g}, {t_to_s:g}) s: the run is "
+                             f"shorter than the window")
+    tot = {k: sum(np.asarray(b[k], float) for b in sel)
+           for k in ("duration_s", "impacts", "energy_J", "broken_kg", "class_kg_s",
+                     "passed_kg", "removed_kg", "selection_kg")}
+    return tot
+
+
+def rates(tot):
+    M = float(np.sum(tot["class_kg_s"]))          # kg s of the whole hold-up
+    if M <= 0:
+        raise ParameterError("the window holds no material in the chamber")
+    ck = np.asarray(tot["class_kg_s"], float)
+    fines = ck[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        realised = np.where(ck > 0, tot["broken_kg"] / ck, np.nan)
+    return dict(selection_per_s=(np.asarray(tot["selection_kg"], float) / M),
+                realised_selection_per_s=realised,
+                screen_rate_per_s=float(tot["passed_kg"] / fines) if fines > 0 else 0.0,
+                specific_power_W_kg=float(tot["energy_J"] / M),
+                impacts_per_kg_s=float(tot["impacts"] / M),
+                mean_hold_up_kg=M / float(tot["duration_s"]) if tot["duration_s"] > 0 else math.nan)
+
+
+def run_kinetics(root, rotor_speed_rpm, seed, duration_s, element_radius_m=None, log=None,
+                 progress=False, runs_dir=None):
+    """One batch mill in fines mode; returns a record: its kinetics bins, its series (time,
+    eta, energy, chamber mass), the fines classes and progeny. With ``runs_dir`` the record
+    is stored there as JSON and reused (a campaign resumes without redoing runs); the file
+    name holds the inputs and the root model's digest."""
+    from model.scenarios.mill import MillSettings, run_mill
+    path = None
+    if runs_dir is not None:
+        dig = root_digest(root)[:12]
+        er = "default" if element_radius_m is None else f"{element_radius_m:g}"
+        path = Path(runs_dir) / f"kinetics_{rotor_speed_rpm:g}rpm_seed{int(seed)}_{duration_s:g}s_r{er}_{dig}.json"
+        if path.exists():
+            return json.loads(path.read_text())
+    kw = dict(rotor_speed_rpm=float(rotor_speed_rpm), seed=int(seed), duration_s=float(duration_s),
+              screen_model="fines", progress=progress, output_every_s=0.01,
+              snapshot_times_s=[], fragment_times_s=[])
+    if element_radius_m is not None:
+        kw["element_radius_m"] = float(element_radius_m)
+    res = run_mill(root, MillSettings(**kw), log=log)
+    rec = record_from_result(res)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(rec))
+        tmp.replace(path)
+    return rec
+
+
+def record_from_result(res):
+    """The kinetics record (plain JSON types) of a finished fines-mode mill run."""
+    m = res.mill
+    s = m.settings
+    return dict(rotor_speed_rpm=float(s.rotor_speed_rpm), seed=int(s.seed), duration_s=float(s.duration_s),
+               element_radius_m=m.r_el, classes=list(m.fines.classes.names()),
+               progeny=m.fines.b.tolist(), fed_mass_kg=float(m.mass_fed[m._fed_elements()].sum()),
+               wall_s=res.summary["wall_time_s"], dt_s=m.dt,
+               series={k: res.series[k].tolist() for k in ("time_s", "eta", "energy_J", "power_W",
+                                                           "chamber_mass_kg")
+                       if k in res.series},
+               bins=[{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in b.items()}
+                     for b in m.kinetics_bins])
+
+
+def root_digest(root):
+    """sha256 of the root model's content (what the reduced model was calibrated with)."""
+    import hashlib
+    return hashlib.sha256(json.dumps(root.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def _git_commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=WINDOW_FROM_S,
+              element_radius_m=None, log=print, progress=False, runs_dir=None, run_durations=None,
+              window_to_s=None):
+    """Kinetics at each speed (pooled over seeds) -> ``BatchGrinding`` with provenance.
+    ``run_durations`` {speed: s} runs some speeds longer (for a check beyond the window,
+    which ends at ``window_to_s``, default ``duration_s``)."""
+    window_to_s = duration_s if window_to_s is None else window_to_s
+    if duration_s <= window_from_s:
+        raise ParameterError(f"duration_s = {duration_s:g} s must exceed the window start "
+                             f"{window_from_s:g} s")
+    root = load_root_model(root_model)
+    t0 = time.time()
+    rows, tables, runs = [], [], []
+    names = b = None
+    for n in sorted(float(x) for x in speeds_rpm):
+        tots = []
+        for sd in seeds:
+            T = float((run_durations or {}).get(n, duration_s))
+            rec = run_kinetics(root, n, sd, max(T, duration_s), element_radius_m,
+                               progress=progress, runs_dir=runs_dir)
+            names, b = tuple(rec["classes"]), np.asarray(rec["progeny"], float)
+            tot = kinetics_from_bins(rec["bins"], window_from_s, window_to_s)
+            r = rates(tot)
+            tots.append(tot)
+            ser = rec["series"]
+            eta_end = float(np.interp(window_to_s, ser["time_s"], ser["eta"]))
+            runs.append(dict(rotor_speed_rpm=n, seed=int(sd), duration_s=rec["duration_s"],
+                             eta_at_window_end=eta_end, wall_s=rec["wall_s"],
+                             **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}))
+            log(f"  {n:.0f} r/min seed {sd}: S = {np.array2string(r['selection_per_s'], precision=3)} 1/s, "
+                f"D = {r['screen_rate_per_s']:.3g} 1/s, c = {r['specific_power_W_kg']:.4g} W/kg, "
+                f"eta({window_to_s:g} s) = {eta_end:.3f}")
+        pooled = {k: sum(t[k] for t in tots) for k in tots[0]}
+        rows.append((n, rates(pooled)))
+    meta = dict(
+        description="batch grinding rates of the DEM mill (fines mode), pooled over seeds, "
+                    "from its impact-energy spectrum and the fines law",
+        root_model=root.name, root_model_file=str(root.source_path or ""),
+        root_model_digest=root_digest(root),
+        window_s=[window_from_s, window_to_s], seeds=[int(s) for s in seeds],
+        runs_dir=str(runs_dir) if runs_dir else None,
+        element_radius_m=element_radius_m, git_commit=_git_commit(),
+        made_by="python -m model.scenarios.mill.kinetics", wall_s=round(time.time() - t0, 1),
+        pooled={f"{n:g}": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+                for n, r in rows},
+        runs=runs)
+    return batch_grinding_from_rates(names, b, rows, meta)
+
+
+def batch_grinding_from_rates(names, progeny, rows, meta=None):
+    """``BatchGrinding`` from [(speed r/min, ``rates(...)``), ...] (at rest: all zero)."""
+    rows = sorted(rows, key=lambda x: x[0])
+    sp = np.array([0.0] + [n for n, _ in rows])
+    K = len(names)
+    S = np.vstack([np.zeros(K)] + [r["selection_per_s"] for _, r in rows])
+    S[:, -1] = 0.0
+    D = np.array([0.0] + [r["screen_rate_per_s"] for _, r in rows])
+    c = np.array([0.0] + [r["specific_power_W_kg"] for _, r in rows])
+    return BatchGrinding(tuple(names), np.asarray(progeny, float), sp, S, D, c, dict(meta or {}))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m model.scenarios.mill.kinetics",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--speeds", default="1500,2840,3600", help="rotor speeds (r/min), comma-separated")
+    ap.add_argument("--seeds", default="0,1", help="packing seeds, comma-separated")
+    ap.add_argument("--duration", type=float, default=0.2, help="DEM time per run (s)")
+    ap.add_argument("--window-from", type=float, default=WINDOW_FROM_S, help="window start (s)")
+    ap.add_argument("--root-model", help="root model file (default: the calibrated one)")
+    ap.add_argument("--out", default=str(REDUCED_FILE), help="output JSON")
+    ap.add_argument("--runs", help="folder keeping every DEM run (reused: an interrupted "
+                    "calibration resumes)")
+    ap.add_argument("--long", default="", help="SPEED:SECONDS,...: run these speeds longer "
+                    "(the window still ends at --duration; for python -m cosim.studies.mill_horizon --check)")
+    a = ap.parse_args(argv)
+    try:
+        speeds = [float(x) for x in a.speeds.split(",") if x.strip()]
+        seeds = [int(x) for x in a.seeds.split(",") if x.strip()]
+        if not speeds or not seeds or min(speeds) <= 0:
+            raise ParameterError("--speeds must be positive r/min and --seeds non-empty")
+        longer = {float(k): float(v) for k, v in (x.split(":") for x in a.long.split(",") if x.strip())}
+        m = calibrate(speeds, seeds, a.duration, a.root_model, a.window_from,
+                      progress=sys.stderr.isatty(), runs_dir=a.runs, run_durations=longer)
+    except ParameterError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(m.to_dict(), indent=1) + "\n")
+    print(f"reduced mill model: {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,320 @@
+"""The mill as a reduced-order model: Austin's batch grinding equation over the size classes
+of the sub-grid fines law, with its rates taken from the DEM's own breakage kinetics.
+
+Why. The DEM resolves about 0.2 s of milling in minutes; the study samples the breakage
+rate at 5, 10, ..., 30 s, and a system simulation runs for minutes. The population balance
+of a batch mill (Austin 1971; Austin, Klimpel & Luckie 1984) carries the DEM's kinetics to
+those horizons: with m_k the chamber's mass in class k (coarse to fine, the classes of
+``model.laws.fines``), P the mass passed through the screen and F the feed rate,
+
+    dm_0/dt = F - S_0 m_0
+    dm_k/dt = -S_k m_k + sum_{j<k} b_kj S_j m_j              (0 < k < K-1)
+    dm_K-1/dt = sum_{j<K-1} b_K-1,j S_j m_j - D m_K-1        (the fines)
+    dP/dt    = D m_K-1
+
+mass is conserved exactly (the columns of b sum to 1). The shaft power is the material's
+share c (W per kg in the chamber) times the chamber's mass, plus the root model's no-load
+loss (its effects, ``model.effects``). The system is linear with constant coefficients
+over a step of constant inputs: it is advanced exactly by a matrix exponential (no time
+step limit; 30 s in a few hundred steps takes milliseconds).
+
+Where the rates come from (``model.scenarios.mill.kinetics``: not fitted to the breakage
+rate): the DEM mill in ``screen_model="fines"`` logs every impact on an element with its
+specific energy W; the fines law gives the share of class k one impact breaks,
+s_k(W) = 1 - exp(-f_mat x_k max(0, W - W_min,k)). The selection rate is the
+impact-energy spectrum's mean over the element mass in the chamber,
+S_k = sum over impacts of m_i s_k(W_i) / integral of the chamber mass dt (impacts per kg
+and second, weighted by what each breaks), so it is defined for every class, also those
+the short DEM run never filled. The progeny b_kj is the fines law's own matrix. The screen
+rate D is the DEM's mass passed per second over the fines held in the chamber; c is the
+DEM's shaft work over the integral of the chamber mass. Each is measured at a few rotor
+speeds (``model/parameters/mill_reduced.json``, with the runs and the commit) and
+interpolated linearly in speed; at rest (0 r/min) nothing breaks, passes or draws power.
+
+What it leaves out, by construction: the DEM's unresolved remainder (an element taken out
+at ``fines_mass_floor`` of its mass keeps its material as "retained", which never passes;
+here that material is still ground), the transient of a segment falling through the chute
+(fed mass enters class 0 at once), and any change of the kinetics with the hold-up (the
+rates are first order: per kg, independent of how much is in the mill).
+"""
+from __future__ import annotations
+
+import json
+import math
+import pickle
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import expm
+
+from model.parameters import HERE as PARAMS_DIR
+from model.validation import ParameterError, check_range
+
+REDUCED_FILE = PARAMS_DIR / "mill_reduced.json"
+
+
+@dataclass(frozen=True)
+class BatchGrinding:
+    """Rates of the batch grinding equation at tabulated rotor speeds (ascending, r/min)."""
+    class_names: tuple
+    progeny: np.ndarray            # b[j, k] (K x K), columns of the breaking classes sum to 1
+    speeds_rpm: np.ndarray         # (n,), the first 0
+    selection_per_s: np.ndarray    # (n, K): S_k at each speed (the finest class 0)
+    screen_rate_per_s: np.ndarray  # (n,): D
+    specific_power_W_kg: np.ndarray  # (n,): c
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_classes(self):
+        return len(self.class_names)
+
+    @property
+    def max_speed_rpm(self):
+        return float(self.speeds_rpm[-1])
+
+    def rates(self, rotor_speed_rpm):
+        """(S (K,), D, c) at this speed, linear in speed between the tabulated ones."""
+        n = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.max_speed_rpm, unit="r/min")
+        sp = self.speeds_rpm
+        S = np.array([np.interp(n, sp, self.selection_per_s[:, k]) for k in range(self.n_classes)])
+        return (S, float(np.interp(n, sp, self.screen_rate_per_s)),
+                float(np.interp(n, sp, self.specific_power_W_kg)))
+
+    def generator(self, rotor_speed_rpm, feed_kg_s=0.0):
+        """The matrix of the augmented linear system x' = G x, x = (m_0..m_K-1, P, E, 1):
+        class masses (kg), mass passed (kg), material work (J), and a constant 1 carrying
+        the feed into class 0."""
+        K = self.n_classes
+        S, D, c = self.rates(rotor_speed_rpm)
+        G = np.zeros((K + 3, K + 3))
+        for k in range(K - 1):
+            G[k, k] -= S[k]
+            for j in range(k + 1, K):
+                G[j, k] += self.progeny[j, k] * S[k]
+        G[K - 1, K - 1] -= D
+        G[K, K - 1] += D
+        G[K + 1, :K] = c
+        G[0, K + 2] = feed_kg_s
+        return G
+
+    def propagator(self, dt_s, rotor_speed_rpm, feed_kg_s=0.0):
+        """exp(G dt): kept for the last few input combinations (a co-simulation repeats the
+        same step size and inputs)."""
+        dt = float(f"{float(dt_s):.12g}")           # t_k+1 - t_k of a regular grid, as one
+        key = (dt, float(rotor_speed_rpm), float(feed_kg_s))
+        cache = self.__dict__.setdefault("_propagators", {})
+        P = cache.get(key)
+        if P is None:
+            if len(cache) >= 64:
+                cache.clear()
+            P = cache[key] = expm(self.generator(rotor_speed_rpm, feed_kg_s) * dt)
+        return P
+
+    def advance(self, state, dt_s, rotor_speed_rpm, feed_kg_s=0.0):
+        """The state (class masses, passed, work) after ``dt_s`` at constant inputs (exact)."""
+        x = np.append(np.asarray(state, float), 1.0)
+        return (self.propagator(dt_s, rotor_speed_rpm, feed_kg_s) @ x)[:-1]
+
+    def to_dict(self):
+        return dict(class_names=list(self.class_names), progeny=self.progeny.tolist(),
+                    speeds_rpm=self.speeds_rpm.tolist(),
+                    selection_per_s=self.selection_per_s.tolist(),
+                    screen_rate_per_s=self.screen_rate_per_s.tolist(),
+                    specific_power_W_kg=self.specific_power_W_kg.tolist(), meta=self.meta)
+
+    @staticmethod
+    def from_dict(d):
+        b = np.asarray(d["progeny"], float)
+        sp = np.asarray(d["speeds_rpm"], float)
+        S = np.asarray(d["selection_per_s"], float)
+        D = np.asarray(d["screen_rate_per_s"], float)
+        c = np.asarray(d["specific_power_W_kg"], float)
+        K = len(d["class_names"])
+        if b.shape != (K, K) or S.shape != (len(sp), K) or D.shape != sp.shape or c.shape != sp.shape:
+            raise ParameterError("reduced mill model: the shapes of progeny, selection_per_s, "
+                                 "screen_rate_per_s and specific_power_W_kg do not match "
+                                 "class_names and speeds_rpm")
+        if sp[0] != 0.0 or np.any(np.diff(sp) <= 0):
+            raise ParameterError("reduced mill model: speeds_rpm must start at 0 and increase")
+        if np.any(S < 0) or np.any(D < 0) or np.any(c < 0):
+            raise ParameterError("reduced mill model: rates must be >= 0")
+        cols = b[:, :K - 1].sum(axis=0)
+        if np.any(np.abs(cols - 1.0) > 1e-9):
+            raise ParameterError("reduced mill model: the progeny columns must sum to 1")
+        return BatchGrinding(tuple(d["class_names"]), b, sp, S, D, c, dict(d.get("meta", {})))
+
+
+def load_reduced(path=None) -> BatchGrinding:
+    p = Path(path) if path else REDUCED_FILE
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f"reduced mill model {p} not found: run python -m "
+                             f"model.scenarios.mill.kinetics") from None
+    return BatchGrinding.from_dict(d)
+
+
+def batch_curve(model: BatchGrinding, fed_kg, times_s, rotor_speed_rpm, loss_W=0.0):
+    """A batch of ``fed_kg`` at constant speed: eta (passed / fed), the mean shaft power
+    since the start (W) and the specific energy (kWh per tonne passed) at ``times_s``."""
+    times = np.asarray(times_s, float)
+    if np.any(np.diff(times) < 0) or np.any(times < 0):
+        raise ParameterError("times_s must be >= 0 and increasing")
+    x = np.zeros(model.n_classes + 2)
+    x[0] = check_range("fed_kg", fed_kg, 0.0, 1e3, lo_open=True, unit="kg")
+    t, out = 0.0, []
+    for te in times:
+        if te > t:
+            x = model.advance(x, te - t, rotor_speed_rpm)
+            t = te
+        K = model.n_classes
+        passed, work = x[K], x[K + 1]
+        E = work + loss_W * t
+        out.append(dict(time_s=t, eta=passed / fed_kg,
+                        mean_power_W=E / t if t > 0 else math.nan,
+                        specific_energy_kWh_t=(E / 3.6e6) / (passed / 1e3) if passed > 0 else math.nan,
+                        chamber_mass_kg=float(x[:K].sum()), class_mass_kg=x[:K].copy()))
+    return out
+
+
+class ReducedMill:
+    """The reduced-order mill behind the FMU's ``fidelity = "reduced"``: the run-time API of
+    ``HammerMill`` in ``feed_mode="controlled"`` (``set_inputs``, ``step_to``, ``observe``,
+    ``get_state`` / ``from_state``) and rows with the same keys the FMU reads."""
+
+    #: a root segment's mass (kg) for the segment count (as the DEM's pool)
+    def __init__(self, model: BatchGrinding, segment_mass_kg, segment_pool, max_rotor_speed_rpm,
+                 loss=None, log=None):
+        self.model = model
+        self.segment_mass_kg = float(segment_mass_kg)
+        self.segment_pool = int(segment_pool)
+        if max_rotor_speed_rpm > model.max_speed_rpm:
+            raise ParameterError(
+                f"max_rotor_speed_rpm = {max_rotor_speed_rpm:g} r/min is above the highest speed "
+                f"of the reduced model's calibration ({model.max_speed_rpm:g} r/min); allowed: "
+                f"[0, {model.max_speed_rpm:g}] r/min")
+        self.rpm_max = float(max_rotor_speed_rpm)
+        self.loss = loss or (lambda omega: 0.0)
+        self.x = np.zeros(model.n_classes + 2)
+        self.time_s = 0.0
+        self.energy_J = 0.0
+        self.fed_kg = 0.0
+        self.rpm_now = 0.0
+        self.feed_rate_kg_s = 0.0
+        self.pool_exhausted_s = None
+        self.dt = 0.0                # no time step: exact between communication points
+        self._prev = (0.0, 0.0, 0.0)  # time, energy, passed at the previous observe
+        self._row = None
+        self.log = log or (lambda *a: None)
+
+    def describe(self):
+        return (f"reduced-order mill (batch grinding, {self.model.n_classes} classes, "
+                f"calibrated at {', '.join(f'{s:g}' for s in self.model.speeds_rpm[1:])} r/min)")
+
+    def set_inputs(self, rotor_speed_rpm=None, feed_rate_kg_s=None):
+        if rotor_speed_rpm is not None:
+            v = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.rpm_max, unit="r/min")
+        if feed_rate_kg_s is not None:
+            f = check_range("feed_rate_kg_s", feed_rate_kg_s, 0.0, 1.0, unit="kg/s")
+        if rotor_speed_rpm is not None:
+            self.rpm_now = v
+        if feed_rate_kg_s is not None:
+            self.feed_rate_kg_s = f
+
+    def step_to(self, t_s):
+        dt = float(t_s) - self.time_s
+        if dt > 0:
+            pool = self.segment_pool * self.segment_mass_kg
+            feed = self.feed_rate_kg_s
+            if feed > 0 and self.fed_kg + feed * dt > pool:      # the pool runs out
+                t_left = max(0.0, (pool - self.fed_kg) / feed)
+                if t_left > 0:
+                    self._advance(t_left, feed)
+                if self.pool_exhausted_s is None:
+                    self.pool_exhausted_s = self.time_s
+                dt = float(t_s) - self.time_s
+                feed = 0.0
+            if dt > 0:
+                self._advance(dt, feed)
+        return self.observe()
+
+    def _advance(self, dt, feed):
+        w0 = self.x[-1]
+        self.x = self.model.advance(self.x, dt, self.rpm_now, feed)
+        omega = self.rpm_now * 2 * math.pi / 60
+        self.energy_J += (self.x[-1] - w0) + self.loss(omega) * dt
+        self.fed_kg += feed * dt
+        self.time_s += dt
+
+    def observe(self):
+        K = self.model.n_classes
+        t0, e0, p0 = self._prev
+        if self._row is not None and self.time_s <= t0:
+            return dict(self._row)
+        passed = float(self.x[K])
+        chamber = float(self.x[:K].sum())
+        dtau = self.time_s - t0
+        power = (self.energy_J - e0) / dtau if dtau > 0 else 0.0
+        omega = self.rpm_now * 2 * math.pi / 60
+        eta = passed / self.fed_kg if self.fed_kg > 0 else 0.0
+        row = dict(time_s=self.time_s, rotor_speed_rpm=self.rpm_now, eta=eta, eta_fed=eta,
+                   eta_fragments=math.nan, power_W=power,
+                   torque_Nm=power / omega if omega > 0 else 0.0,
+                   powder_flow_kg_s=(passed - p0) / dtau if dtau > 0 else 0.0,
+                   discharged_mass_kg=passed, powder_mass_kg=passed + float(self.x[K - 1]),
+                   chamber_mass_kg=chamber, fed_mass_kg=self.fed_kg,
+                   specific_energy_kWh_t=(self.energy_J / 3.6e6) / (passed / 1e3) if passed > 0 else 0.0,
+                   energy_J=self.energy_J, intact_bond_fraction=math.nan,
+                   stage=0,                       # not modelled: the DEM's alone
+                   n_fed_segments=int(math.floor(self.fed_kg / self.segment_mass_kg + 0.5)),
+                   feed_rate_kg_s=self.feed_rate_kg_s)
+        self._prev = (self.time_s, self.energy_J, passed)
+        self._row = dict(row)
+        return row
+
+    def get_state(self) -> bytes:
+        d = dict(self.__dict__)
+        d.pop("log", None)
+        d.pop("loss", None)
+        return pickle.dumps(d, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def restore(self, data: bytes):
+        """Go back to a ``get_state`` of this mill (the same model and loss)."""
+        d = pickle.loads(data)
+        d.pop("model", None)
+        self.__dict__.update(d)
+        return self
+
+
+def state_from_record(model: BatchGrinding, rec, t_s):
+    """The reduced model's state (class masses, passed, work) from a DEM kinetics record
+    (``model.scenarios.mill.kinetics``) at ``t_s``: the chamber's mean class masses over the
+    kinetics bin holding ``t_s``, the mass passed by then; fed material not (yet) in the
+    chamber goes to the coarsest class. Returns (state, fed mass)."""
+    K = model.n_classes
+    bins = [b for b in rec["bins"] if b["t0_s"] <= t_s + 1e-12]
+    if not bins or bins[-1]["duration_s"] <= 0:
+        raise ParameterError(f"the DEM run has no material in the chamber at {t_s:g} s")
+    b = bins[-1]
+    cls = np.asarray(b["class_kg_s"], float) / b["duration_s"]
+    ser = rec["series"]
+    fed = float(rec["fed_mass_kg"])
+    passed = float(np.interp(t_s, ser["time_s"], ser["eta"])) * fed
+    x = np.zeros(K + 2)
+    x[:K] = cls
+    x[0] += max(0.0, fed - passed - cls.sum())
+    x[K] = passed
+    return x, fed
+
+
+def predict_eta(model: BatchGrinding, x, t0_s, times_s, rotor_speed_rpm, fed_kg):
+    """eta at ``times_s`` (>= t0_s) from the state ``x`` at ``t0_s``, constant speed."""
+    out, t = [], float(t0_s)
+    x = np.asarray(x, float)
+    for te in times_s:
+        if te > t:
+            x = model.advance(x, te - t, rotor_speed_rpm)
+            t = te
+        out.append(float(x[model.n_classes]) / fed_kg)
+    return np.array(out)

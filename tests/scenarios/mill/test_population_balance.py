@@ -1,0 +1,121 @@
+"""The reduced-order mill (batch grinding equation): exact against an ODE integrator, mass
+conserved, physically ordered, fast; its rates read from the DEM's kinetics bins."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from model.laws.fines import FinesLaw, progeny_matrix, size_classes
+from model.scenarios.mill.population_balance import BatchGrinding, ReducedMill, batch_curve
+from model.scenarios.mill.fines import broken_from_change
+from model.validation import ParameterError
+
+
+def toy(S=(20.0, 8.0, 4.0), D=30.0, c=3.0e4):
+    cl = size_classes(3e-3, 0.5e-3, 2.0)
+    K = cl.n
+    b = progeny_matrix(cl, 1.0)
+    S = np.array(list(S)[:K - 1] + [0.0])
+    return BatchGrinding(tuple(cl.names()), b, np.array([0.0, 1500.0, 3000.0]),
+                         np.vstack([np.zeros(K), 0.4 * S, S]), np.array([0.0, 0.4 * D, D]),
+                         np.array([0.0, 0.5 * c, c]))
+
+
+def test_exact_step_matches_an_ode_integration_and_conserves_mass():
+    m = toy()
+    K = m.n_classes
+    S, D, c = m.rates(2200.0)
+    feed = 0.01
+
+    def rhs(t, x):
+        dx = np.zeros(K + 2)
+        for k in range(K - 1):
+            dx[k] -= S[k] * x[k]
+            for j in range(k + 1, K):
+                dx[j] += m.progeny[j, k] * S[k] * x[k]
+        dx[K - 1] -= D * x[K - 1]
+        dx[K] = D * x[K - 1]
+        dx[0] += feed
+        dx[K + 1] = c * x[:K].sum()
+        return dx
+
+    x0 = np.zeros(K + 2)
+    x0[0] = 0.02
+    ref = solve_ivp(rhs, (0, 0.7), x0, rtol=1e-11, atol=1e-14).y[:, -1]
+    got = m.advance(x0, 0.7, 2200.0, feed)
+    np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-12)
+    # mass: what is in the chamber and what passed = the initial mass + the feed
+    assert got[:K + 1].sum() == pytest.approx(0.02 + feed * 0.7, rel=1e-12)
+
+
+def test_rates_interpolate_in_speed_and_refuse_speeds_outside_the_table():
+    m = toy()
+    S, D, c = m.rates(750.0)
+    np.testing.assert_allclose(S, 0.5 * m.selection_per_s[1])
+    assert D == pytest.approx(6.0) and c == pytest.approx(7.5e3)
+    assert m.rates(0.0)[1] == 0.0
+    with pytest.raises(ParameterError, match=r"rotor_speed_rpm .*\[0, 3000\]"):
+        m.rates(3100.0)
+
+
+def test_batch_eta_rises_to_one_faster_at_higher_speed_and_mass_is_conserved():
+    m = toy()
+    t = np.linspace(0, 30, 61)
+    lo, hi = batch_curve(m, 0.0263, t, 1500.0), batch_curve(m, 0.0263, t, 3000.0)
+    for rows in (lo, hi):
+        eta = np.array([r["eta"] for r in rows])
+        assert np.all(np.diff(eta) >= -1e-15) and eta[0] == 0.0
+        for r in rows:
+            assert r["chamber_mass_kg"] + r["eta"] * 0.0263 == pytest.approx(0.0263, rel=1e-10)
+    assert all(h["eta"] >= l["eta"] for h, l in zip(hi[1:], lo[1:]))
+    assert hi[-1]["eta"] > 0.999
+
+
+def test_thirty_seconds_of_the_reduced_mill_in_co_simulation_steps():
+    """(Its speed is measured by make bench, case mill_reduced.)"""
+    m = toy()
+    rm = ReducedMill(m, 0.00526, 100, 3000.0)
+    rm.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.002)
+    for k in range(1, 301):                       # 0.1 s communication steps
+        row = rm.step_to(0.1 * k)
+    assert row["time_s"] == pytest.approx(30.0)
+    assert row["fed_mass_kg"] == pytest.approx(0.06)
+    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(0.06, rel=1e-10)
+    assert 0 < row["eta"] < 1
+    assert row["power_W"] > 0
+
+
+def test_reduced_mill_pool_state_and_bad_input():
+    m = toy()
+    rm = ReducedMill(m, 0.005, 2, 3000.0)
+    rm.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.01)
+    rm.step_to(0.5)
+    s = rm.get_state()
+    a = rm.step_to(2.0)
+    assert rm.pool_exhausted_s == pytest.approx(1.0) and a["fed_mass_kg"] == pytest.approx(0.01)
+    rm.restore(s)
+    b = rm.step_to(2.0)
+    assert a == b
+    with pytest.raises(ParameterError, match="rotor_speed_rpm"):
+        rm.set_inputs(rotor_speed_rpm=3500.0)
+    with pytest.raises(ParameterError, match="max_rotor_speed_rpm"):
+        ReducedMill(m, 0.005, 2, 4000.0)
+
+
+def test_broken_mass_is_recovered_from_the_change_of_the_class_masses():
+    cl = size_classes(3e-3, 0.5e-3, 2.0)
+    b = progeny_matrix(cl, 1.3)
+    broken = np.array([0.3, 0.1, 0.05, 0.0])[:cl.n]
+    change = -broken + b @ broken
+    np.testing.assert_allclose(broken_from_change(change, b), broken, atol=1e-15)
+
+
+def test_a_table_with_wrong_shapes_or_progeny_is_refused():
+    d = toy().to_dict()
+    d["speeds_rpm"] = [100.0, 1500.0, 3000.0]
+    with pytest.raises(ParameterError, match="start at 0"):
+        BatchGrinding.from_dict(d)
+    d = toy().to_dict()
+    d["progeny"][1][0] += 0.1
+    with pytest.raises(ParameterError, match="sum to 1"):
+        BatchGrinding.from_dict(d)
