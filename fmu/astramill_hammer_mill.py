@@ -203,7 +203,11 @@ def import_model(dest):
     if loaded is not None:
         where = Path(getattr(loaded, "__file__", "") or "").resolve().parent.parent
         if where != Path(dest).resolve():
-            if not (where / "model" / "scenarios" / "hammer_mill.py").exists():
+            sc = where / "model" / "scenarios"
+            # the astramill package: its mill (a package since the mill got its own folder;
+            # a module before)
+            if not ((sc / "mill" / "population_balance.py").exists()
+                    or (sc / "mill" / "__init__.py").exists() or (sc / "hammer_mill.py").exists()):
                 raise ImportError(
                     f"another package named 'model' is already loaded in this process (from "
                     f"{where}); the astramill FMU needs that name: load the FMU in a fresh process")
@@ -495,7 +499,7 @@ def build_mill(values, log=None):
     v.update(values)
     root = load_root_model(v["root_model_file"] or None)
     if str(v.get("fidelity") or "dem") == "reduced":
-        return build_reduced_mill(root, v, defaults, log)
+        return build_reduced_mill(root, v, log)
     changes = {GEOMETRY_KEYS[k]: (int(v[k]) if k == "hammer_count" else float(v[k]))
                for k in GEOMETRY_KEYS}
     s = MillSettings(feed_mode="controlled", n_segments=int(v["segment_pool"]),
@@ -511,7 +515,7 @@ def build_mill(values, log=None):
     return HammerMill(root, s, log=log)
 
 
-def build_reduced_mill(root, v, defaults, log=None):
+def build_reduced_mill(root, v, log=None):
     """The reduced-order mill (``fidelity = "reduced"``): calibrated for the default design
     and element size, so any other value of those is refused by name."""
     from model import effects
@@ -527,11 +531,17 @@ def build_reduced_mill(root, v, defaults, log=None):
             f"calibrated for the root model {model.meta.get('root_model')!r} only; use fidelity "
             f"'dem', or calibrate the reduced model for this root (python -m "
             f"model.scenarios.mill.kinetics --root-model FILE)")
-    for k in list(GEOMETRY_KEYS) + ["element_radius_m"]:
-        if abs(float(v[k]) - float(defaults[k])) > 1e-12 * max(1.0, abs(float(defaults[k]))):
+    from model.parameters import HERE as params_dir
+    from model.scenarios.mill.settings import DEFAULT_ELEMENT_RADIUS_M
+    # what the calibration ran: the model package's default geometry and element size
+    geo = json.loads((params_dir / "hammer_mill_geometry.json").read_text())
+    ref = {k: geo[path.split(".")[0]][path.split(".")[1]] for k, path in GEOMETRY_KEYS.items()}
+    ref["element_radius_m"] = DEFAULT_ELEMENT_RADIUS_M
+    for k, want in ref.items():
+        if abs(float(v[k]) - float(want)) > 1e-9 * max(1.0, abs(float(want))):
             raise ParameterError(
                 f"parameter {k} = {v[k]!r}: fidelity 'reduced' is calibrated for the default "
-                f"design and element size only ({k} = {defaults[k]!r}); use fidelity 'dem', or "
+                f"design and element size only ({k} = {want!r}); use fidelity 'dem', or "
                 f"calibrate the reduced model for it (python -m model.scenarios.mill.kinetics)")
     return ReducedMill(model, segment_mass_kg(root), int(v["segment_pool"]),
                        float(v["max_rotor_speed_rpm"]),

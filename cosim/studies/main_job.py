@@ -7,7 +7,8 @@
 3. The mill as an FMU (built when missing) and two studies through it, on a small
    configuration (one segment, 40 ms per run): a rotor-speed sweep and the casadi
    optimisation of the speed (least specific energy for a breakage rate under a power
-   limit), verified in the FMU with fresh seeds.
+   limit), verified in the FMU with fresh seeds; then the study's 30 s through the FMU's
+   reduced fidelity (the batch grinding equation with the DEM's kinetics).
 
 Everything lands under --out (default runs/main): CSV, JSON, PNG, VTK.
 """
@@ -68,11 +69,35 @@ def fmu_studies(out):
     print(f"   {ev.count} FMU runs asked for by the optimisation, {ev.executed} run (the rest "
           f"from the sweep's store); {time.time() - t:.0f} s; sweep.csv, sweep.png, "
           f"optimise_speed.* and report.md in {out}")
+    res_h = horizon_study(out)
     mill_sweep.write_provenance(out / "optimise_provenance.json", "mill_optimise (make run)",
                                 dict(FMU_DEMO, rpms=list(d["rpms"]), seeds_fit=[0, 1],
                                      seeds_verify=[100, 101]), mill_sweep.FMU_DEFAULT,
                                 d["parameters"])
-    return dict(sweep=rows, optimise_speed=res)
+    return dict(sweep=rows, optimise_speed=res, horizon=res_h)
+
+
+def horizon_study(out):
+    """The study's 30 s through the FMU's reduced fidelity (the DEM's breakage kinetics in
+    the batch grinding equation): the batch of 5 segments at 2840 r/min."""
+    import os
+    import subprocess
+    from cosim.studies import mill_sweep
+    t = time.time()
+    # in a fresh process that loads only the FMU, as an importer would
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "ASTRAMILL_NUMBA_CACHE_BASE")}
+    p = subprocess.run([sys.executable, "-m", "cosim.studies.mill_horizon", "--fmu",
+                        str(mill_sweep.FMU_DEFAULT), "--out", str(out)], capture_output=True,
+                       text=True, env=env, timeout=600)
+    if p.returncode != 0:     # reported, the other results stay
+        print(f"   the study's horizon (fidelity reduced): failed: {p.stderr.strip()[-500:]}")
+        return dict(status="failed", message=p.stderr.strip()[-2000:])
+    rows = json.loads((out / "horizon_fmu.json").read_text())["at"]
+    txt = ", ".join(f"{row['eta']:.1%} at {row['time_s']:g} s" for row in rows)
+    print(f"   the study's horizon through the FMU (fidelity 'reduced', 26.3 g at 2840 r/min): "
+          f"breakage rate {txt}; {rows[-1]['specific_energy_kWh_t']:.2f} kWh/t; "
+          f"{time.time() - t:.1f} s; horizon_fmu.csv")
+    return dict(status="ok", at=rows)
 
 
 def _f(x, fmt):
@@ -158,6 +183,16 @@ def write_report(out, summary):
                       f"and FMU agree: {o['agreed']}.", "",
                       "![optimisation](fmu_studies/optimise_speed.png)", "",
                       "Details: [fmu_studies/report.md](fmu_studies/report.md).", ""]
+        h = fs.get("horizon") or {}
+        if h.get("status") == "ok":
+            lines += ["## The study's horizon (FMU, fidelity 'reduced')", "",
+                      "The batch of 5 segments (26.3 g) at 2840 r/min over 30 s: the batch "
+                      "grinding equation with the DEM's own breakage kinetics (README, \"The "
+                      "study's horizon\"). Breakage rate = mass through the 0.5 mm screen / fed.", "",
+                      "| time (s) | breakage rate | specific energy (kWh/t) |", "|---|---|---|"]
+            lines += [f"| {r['time_s']:g} | {r['eta']:.1%} | {r['specific_energy_kWh_t']:.2f} |"
+                      for r in h["at"]]
+            lines += ["", "Series: [fmu_studies/horizon_fmu.csv](fmu_studies/horizon_fmu.csv).", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return out / "report.md"
 

@@ -9,8 +9,8 @@ breakage kinetics (``model.scenarios.mill.population_balance``); writes ``horizo
 ``horizon.json`` and ``horizon.png``. ``--check RUNS_DIR`` (the ``--runs`` folder of the
 calibration, ``python -m model.scenarios.mill.kinetics``) compares it with every stored DEM
 run at that speed that is longer than the calibration window: the reduced model starts from
-the DEM's state at the window's start (class masses in the chamber, mass passed; material
-not yet in the chamber in the coarsest class) and runs on; ``check.csv`` and ``check.png``
+the DEM's state at the window's start (class masses in the chamber, mass passed) and runs
+on, fed as the DEM's chamber received the rest of the batch from the chute; ``check.csv`` and ``check.png``
 hold eta(t) of both, with the DEM's seed scatter.
 """
 from __future__ import annotations
@@ -24,15 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from model.scenarios.mill.population_balance import (batch_curve, load_reduced, predict_eta,
-                                                     state_from_record)
-from model.validation import ParameterError
+# the model package is imported inside the functions: with --fmu this process loads only
+# the FMU (as an importer would; the FMU brings its own copy of the package)
 
 FED_MASS_KG = 0.0263        # the default batch: 5 segments of the calibrated root
 
 
 def horizon(model, rotor_speed_rpm, until_s, fed_kg=FED_MASS_KG, every_s=5.0, loss_W=0.0):
     """Rows at every ``every_s`` up to ``until_s`` (and a fine curve for the plot)."""
+    from model.scenarios.mill.population_balance import batch_curve
+    from model.validation import ParameterError
     if until_s <= 0:
         raise ParameterError(f"until_s = {until_s:g} s must be > 0")
     marks = [every_s * k for k in range(1, int(math.floor(until_s / every_s + 1e-9)) + 1)]
@@ -46,6 +47,10 @@ def horizon(model, rotor_speed_rpm, until_s, fed_kg=FED_MASS_KG, every_s=5.0, lo
 def check_against_dem(model, runs_dir, rotor_speed_rpm):
     """Reduced model from each long DEM run's state at the calibration window's start, and
     both eta(t) on the DEM's output times; the DEM's seed mean and sd."""
+    from model.scenarios.mill.fines import KINETICS_BIN_S
+    from model.scenarios.mill.population_balance import (arrivals_from_record, predict_eta,
+                                                         removals_from_record, state_from_record)
+    from model.validation import ParameterError
     t_a = float(model.meta.get("window_s", [0.06, 0.2])[0])
     t_cal = float(model.meta.get("window_s", [0.06, 0.2])[1])
     recs = []
@@ -61,15 +66,51 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
     T = min(r["duration_s"] for r in recs)
     t = np.array([x for x in recs[0]["series"]["time_s"] if t_a - 1e-12 <= x <= T + 1e-12])
     dem = np.array([np.interp(t, r["series"]["time_s"], r["series"]["eta"]) for r in recs])
-    red = []
+    red, red_floor = [], []
     for r in recs:
-        x, fed = state_from_record(model, r, t_a)
-        red.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed))
-    red = np.array(red)
+        x, fed = state_from_record(model, r, t_a, outside_to_coarsest=False)
+        arr = arrivals_from_record(r)
+        red.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed, arrivals=arr))
+        red_floor.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed, arrivals=arr,
+                                     removals=removals_from_record(r)))
+    red, red_floor = np.array(red), np.array(red_floor)
+    # the DEM's unresolved remainder: material of elements taken out below the mass floor,
+    # which never passes (the reduced model grinds it on)
+    ret = []
+    for r in recs:
+        tb = np.array([b["t0_s"] + KINETICS_BIN_S for b in r["bins"]])       # bin ends
+        cum = np.cumsum([b["removed_kg"] for b in r["bins"]]) / r["fed_mass_kg"]
+        ret.append(np.interp(t, tb, cum, left=0.0))
+    ret = np.array(ret)
     sd = dem.std(axis=0, ddof=1) if len(recs) > 1 else np.full(t.size, math.nan)
-    return dict(time_s=t, dem_eta=dem, reduced_eta=red, dem_mean=dem.mean(axis=0), dem_sd=sd,
+    return dict(time_s=t, dem_eta=dem, reduced_eta=red, reduced_floor_eta=red_floor,
+                reduced_floor_mean=red_floor.mean(axis=0), dem_retained=ret,
+                dem_retained_mean=ret.mean(axis=0), dem_mean=dem.mean(axis=0), dem_sd=sd,
                 reduced_mean=red.mean(axis=0), seeds=[r["seed"] for r in recs], t_from_s=t_a,
                 calibration_until_s=t_cal)
+
+
+def through_fmu(fmu_path, rotor_speed_rpm=2840.0, until_s=30.0, fed_kg=FED_MASS_KG,
+                feed_s=1.0, step_s=0.5, every_s=5.0):
+    """The same batch through the FMU (``fidelity = "reduced"``, fmpy): the batch fed at a
+    constant rate over ``feed_s``; rows at every ``every_s`` and the whole series."""
+    from cosim.fmu_driver import run_fmpy
+    inp = [(0.0, {"rotor_speed_rpm": float(rotor_speed_rpm), "feed_rate_kg_s": fed_kg / feed_s}),
+           (feed_s, {"feed_rate_kg_s": 0.0})]
+    r = run_fmpy(fmu_path, {"fidelity": "reduced"}, inp, stop_time_s=until_s, step_s=step_s)
+    if r["status"] != "ok":
+        msgs = [m.get("message", str(m)) if isinstance(m, dict) else str(m) for m in r["log"]]
+        errs = [m for m in msgs if "refused" in m or "error" in m.lower()] or msgs[-2:]
+        raise RuntimeError(f"the FMU (fidelity reduced) stopped: {r['status']}: "
+                           + " | ".join(errs[:2]))
+    t = np.asarray(r["time_s"], float)
+    rows = []
+    for k in range(1, int(math.floor(until_s / every_s + 1e-9)) + 1):
+        i = int(np.argmin(np.abs(t - every_s * k)))
+        rows.append(dict(time_s=float(t[i]), eta=float(r["breakage_rate"][i]),
+                         specific_energy_kWh_t=float(r["specific_energy_kWh_t"][i]),
+                         energy_J=float(r["energy_J"][i])))
+    return rows, r
 
 
 def _plot_horizon(fine, rows, rpm, path):
@@ -102,6 +143,10 @@ def _plot_check(chk, rpm, path):
                 label="DEM (seeds)" if i == 0 else None)
         ax.plot(t, 100 * chk["reduced_eta"][i], "--", color="tab:blue", lw=1.2,
                 label="reduced model from the DEM's state" if i == 0 else None)
+        ax.plot(t, 100 * chk["reduced_floor_eta"][i], "-.", color="tab:green", lw=1.2,
+                label="reduced model, less what the DEM stopped resolving" if i == 0 else None)
+        ax.plot(t, 100 * (1.0 - chk["dem_retained"][i]), ":", color="tab:red", lw=1,
+                label="DEM: 100 % - unresolved remainder (its ceiling)" if i == 0 else None)
     ax.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
                label="calibration window")
     ax.set_xlabel("time (s)")
@@ -124,7 +169,13 @@ def main(argv=None):
     ap.add_argument("--model", help="reduced model file (default: model/parameters/mill_reduced.json)")
     ap.add_argument("--out", default="runs/mill_horizon", help="output folder")
     ap.add_argument("--check", help="folder of the calibration's DEM runs: compare with the long ones")
+    ap.add_argument("--fmu", help="run the batch through this FMU (fidelity 'reduced', fmpy, "
+                    "fed over the first second) instead: horizon_fmu.csv, horizon_fmu.json")
     a = ap.parse_args(argv)
+    if a.fmu:
+        return _main_fmu(a)
+    from model.scenarios.mill.population_balance import load_reduced
+    from model.validation import ParameterError
     try:
         model = load_reduced(a.model)
         rows, fine = horizon(model, a.rotor_speed, a.until, a.fed_mass, a.every)
@@ -154,15 +205,30 @@ def main(argv=None):
     if chk is not None:
         with open(out / "check.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["time_s", "dem_eta_mean", "dem_eta_sd", "reduced_eta_mean"]
+            w.writerow(["time_s", "dem_eta_mean", "dem_eta_sd", "reduced_eta_mean",
+                        "dem_unresolved_remainder_mean", "reduced_less_unresolved_eta_mean"]
                        + [f"dem_eta_seed{s}" for s in chk["seeds"]]
                        + [f"reduced_eta_seed{s}" for s in chk["seeds"]])
             for i, t in enumerate(chk["time_s"]):
-                w.writerow([t, chk["dem_mean"][i], chk["dem_sd"][i], chk["reduced_mean"][i]]
+                w.writerow([t, chk["dem_mean"][i], chk["dem_sd"][i], chk["reduced_mean"][i],
+                            chk["dem_retained_mean"][i], chk["reduced_floor_mean"][i]]
                            + list(chk["dem_eta"][:, i]) + list(chk["reduced_eta"][:, i]))
         _plot_check(chk, a.rotor_speed, out / "check.png")
         diff = np.abs(chk["reduced_mean"] - chk["dem_mean"])
+        # where the DEM still resolves its material (unresolved remainder < 2 % of the batch)
+        res_ok = chk["dem_retained"].max(axis=0) < 0.02
+        t_res = float(chk["time_s"][res_ok][-1]) if res_ok.any() else float(chk["time_s"][0])
+        sdv = chk["dem_sd"]
+        within = np.abs(chk["reduced_mean"] - chk["dem_mean"]) <= np.maximum(2 * sdv, 0.01)
+        dfl = np.abs(chk["reduced_floor_mean"] - chk["dem_mean"])
+        within_fl = dfl <= np.maximum(2 * sdv, 0.01)
         info["check"] = dict(seeds=chk["seeds"], until_s=float(chk["time_s"][-1]),
+                             resolved_until_s=t_res,
+                             within_2sd_while_resolved=bool(within[res_ok].all()),
+                             max_abs_difference_while_resolved=float(diff[res_ok].max()) if res_ok.any() else None,
+                             dem_unresolved_remainder_end=float(chk["dem_retained_mean"][-1]),
+                             less_unresolved_max_abs_difference=float(dfl.max()),
+                             less_unresolved_within_2sd_everywhere=bool(within_fl.all()),
                              max_abs_difference=float(diff.max()),
                              mean_dem_seed_sd=float(np.nanmean(chk["dem_sd"])),
                              eta_dem_end=float(chk["dem_mean"][-1]),
@@ -170,10 +236,42 @@ def main(argv=None):
         c = info["check"]
         print(f"check against the DEM ({len(chk['seeds'])} seeds, to {c['until_s']:g} s): "
               f"eta {100 * c['eta_dem_end']:.1f} % (DEM) against {100 * c['eta_reduced_end']:.1f} % "
-              f"(reduced); largest difference {100 * c['max_abs_difference']:.1f} points, DEM "
-              f"seed sd {100 * c['mean_dem_seed_sd']:.1f} points on average")
+              f"(reduced); while the DEM resolves its material (to {c['resolved_until_s']:g} s, "
+              f"unresolved remainder < 2 %) the largest difference is "
+              f"{100 * (c['max_abs_difference_while_resolved'] or 0):.1f} points (within 2 seed sd "
+              f"or 1 point: {c['within_2sd_while_resolved']}); the DEM's unresolved remainder at "
+              f"the end: {100 * c['dem_unresolved_remainder_end']:.1f} % of the batch; with that "
+              f"remainder taken out as the DEM did, the largest difference over the whole run is "
+              f"{100 * c['less_unresolved_max_abs_difference']:.1f} points (within 2 seed sd or "
+              f"1 point everywhere: {c['less_unresolved_within_2sd_everywhere']})")
     (out / "horizon.json").write_text(json.dumps(info, indent=1, default=float) + "\n")
     print(f"outputs: {out}/horizon.csv, horizon.json, horizon.png" + (", check.csv, check.png" if chk else ""))
+    return 0
+
+
+def _main_fmu(a):
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        rows, r = through_fmu(a.fmu, a.rotor_speed, a.until, a.fed_mass, every_s=a.every)
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    with open(out / "horizon_fmu.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time_s", "breakage_rate", "shaft_power_W", "specific_energy_kWh_t",
+                    "chamber_mass_kg", "fed_mass_kg"])
+        for i, ti in enumerate(r["time_s"]):
+            w.writerow([ti, r["breakage_rate"][i], r["shaft_power_W"][i],
+                        r["specific_energy_kWh_t"][i], r["chamber_mass_kg"][i], r["fed_mass_kg"][i]])
+    info = dict(fmu=str(a.fmu), fidelity="reduced", rotor_speed_rpm=a.rotor_speed,
+                until_s=a.until, fed_mass_kg=a.fed_mass, at=rows, wall_s=r["wall_s"])
+    (out / "horizon_fmu.json").write_text(json.dumps(info, indent=1, default=float) + "\n")
+    print(f"batch of {a.fed_mass * 1e3:.1f} g at {a.rotor_speed:g} r/min through the FMU "
+          f"(fidelity 'reduced'), {r['wall_s']:.2f} s of wall time:")
+    for row in rows:
+        print(f"  {row['time_s']:6.1f} s: breakage rate {100 * row['eta']:6.2f} %, "
+              f"{row['specific_energy_kWh_t']:.2f} kWh/t")
     return 0
 
 

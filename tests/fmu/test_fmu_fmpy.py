@@ -197,7 +197,10 @@ def test_the_reduced_fidelity_runs_the_study_horizon_and_matches_the_library(fmu
     np.testing.assert_allclose(eta[1:], out["lib"], rtol=1e-9, atol=1e-12)
     passed = np.array(r["discharged_mass_kg"])
     np.testing.assert_allclose(eta[fed > 0], passed[fed > 0] / fed[fed > 0], rtol=1e-9)
-    assert np.all(np.array(r["shaft_power_W"])[1:] > 0)
+    # power drawn while there is material to grind (no no-load loss in the default root)
+    pw, held = np.array(r["shaft_power_W"]), np.array(r["chamber_mass_kg"])
+    assert np.all(pw >= 0) and np.all(pw[1:][held[:-1] > 1e-6] > 0)
+    np.testing.assert_allclose(np.array(r["energy_J"])[-1], 0.5 * pw[1:].sum(), rtol=1e-9)
     assert out["wall"] < 30.0
     assert out["bad"]["status"] != "ok"
     assert any("hammer_count" in m and "reduced" in m for m in out["bad"]["log"]), out["bad"]

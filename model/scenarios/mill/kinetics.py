@@ -1,7 +1,11 @@
 """The DEM mill's breakage kinetics, and the reduced-order model's calibration from them.
 
-    python -m model.scenarios.mill.kinetics [--speeds 1500,2840,3600] [--seeds 0,1]
-        [--duration 0.2] [--out model/parameters/mill_reduced.json]
+    python -m model.scenarios.mill.kinetics [--speeds 1500,2840,4000] [--seeds 0,1]
+        [--duration 0.2] [--out model/parameters/mill_reduced.json] [--runs DIR]
+        [--long 2840:1.0]
+
+(the committed ``mill_reduced.json``: ``--speeds 1500,2840,4000 --seeds 0,1 --duration 0.2
+--long 2840:1.0``, the long runs also serving ``python -m cosim.studies.mill_horizon --check``)
 
 Runs batch mills in ``screen_model="fines"`` (the default batch of 5 segments) at each speed
 and seed and reads their kinetics bins (``FinesMixin.kinetics_bins``: impacts, the mass
@@ -190,7 +194,7 @@ def batch_grinding_from_rates(names, progeny, rows, meta=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.scenarios.mill.kinetics",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--speeds", default="1500,2840,3600", help="rotor speeds (r/min), comma-separated")
+    ap.add_argument("--speeds", default="1500,2840,4000", help="rotor speeds (r/min), comma-separated")
     ap.add_argument("--seeds", default="0,1", help="packing seeds, comma-separated")
     ap.add_argument("--duration", type=float, default=0.2, help="DEM time per run (s)")
     ap.add_argument("--window-from", type=float, default=WINDOW_FROM_S, help="window start (s)")

@@ -287,11 +287,25 @@ class ReducedMill:
         return self
 
 
-def state_from_record(model: BatchGrinding, rec, t_s):
+def arrivals_from_record(rec):
+    """(bin end times, mass that has entered the grinding chamber by then) of a DEM kinetics
+    record: the chamber's hold-up + passed + taken out below the mass floor."""
+    from model.scenarios.mill.fines import KINETICS_BIN_S
+    bins = rec["bins"]
+    t = np.array([b["t0_s"] + KINETICS_BIN_S for b in bins])
+    hold = np.array([np.sum(b["class_kg_s"]) / b["duration_s"] if b["duration_s"] > 0 else 0.0
+                     for b in bins])
+    entered = hold + np.cumsum([b["passed_kg"] for b in bins]) + np.cumsum([b["removed_kg"] for b in bins])
+    return t, np.maximum.accumulate(entered)
+
+
+def state_from_record(model: BatchGrinding, rec, t_s, outside_to_coarsest=True):
     """The reduced model's state (class masses, passed, work) from a DEM kinetics record
     (``model.scenarios.mill.kinetics``) at ``t_s``: the chamber's mean class masses over the
     kinetics bin holding ``t_s``, the mass passed by then; fed material not (yet) in the
-    chamber goes to the coarsest class. Returns (state, fed mass)."""
+    chamber goes to the coarsest class unless ``outside_to_coarsest`` is False (then it is
+    left out: feed it as the chamber receives it, ``arrivals_from_record``). Returns (state,
+    fed mass)."""
     K = model.n_classes
     bins = [b for b in rec["bins"] if b["t0_s"] <= t_s + 1e-12]
     if not bins or bins[-1]["duration_s"] <= 0:
@@ -303,18 +317,44 @@ def state_from_record(model: BatchGrinding, rec, t_s):
     passed = float(np.interp(t_s, ser["time_s"], ser["eta"])) * fed
     x = np.zeros(K + 2)
     x[:K] = cls
-    x[0] += max(0.0, fed - passed - cls.sum())
+    if outside_to_coarsest:
+        x[0] += max(0.0, fed - passed - cls.sum())
     x[K] = passed
     return x, fed
 
 
-def predict_eta(model: BatchGrinding, x, t0_s, times_s, rotor_speed_rpm, fed_kg):
-    """eta at ``times_s`` (>= t0_s) from the state ``x`` at ``t0_s``, constant speed."""
+def removals_from_record(rec):
+    """(bin end times, cumulative mass the DEM took out below its mass floor)."""
+    from model.scenarios.mill.fines import KINETICS_BIN_S
+    bins = rec["bins"]
+    return (np.array([b["t0_s"] + KINETICS_BIN_S for b in bins]),
+            np.cumsum([b["removed_kg"] for b in bins]))
+
+
+def predict_eta(model: BatchGrinding, x, t0_s, times_s, rotor_speed_rpm, fed_kg, arrivals=None,
+                removals=None):
+    """eta at ``times_s`` (>= t0_s) from the state ``x`` at ``t0_s``, constant speed;
+    ``arrivals`` (times, cumulative mass entered) feeds the chamber between the times;
+    ``removals`` (times, cumulative mass) takes that much out of the chamber after each
+    interval, from every class in proportion (to follow a DEM that stops resolving some
+    of its material)."""
     out, t = [], float(t0_s)
     x = np.asarray(x, float)
+    K = model.n_classes
     for te in times_s:
         if te > t:
-            x = model.advance(x, te - t, rotor_speed_rpm)
+            f = 0.0
+            if arrivals is not None:
+                ta, ea = arrivals
+                f = max(0.0, float(np.interp(te, ta, ea) - np.interp(t, ta, ea))) / (te - t)
+            x = model.advance(x, te - t, rotor_speed_rpm, f)
+            if removals is not None:
+                tr, er = removals
+                dm = max(0.0, float(np.interp(te, tr, er) - np.interp(t, tr, er)))
+                held = float(x[:K].sum())
+                if held > 0:
+                    x = x.copy()
+                    x[:K] *= max(0.0, 1.0 - dm / held)
             t = te
-        out.append(float(x[model.n_classes]) / fed_kg)
+        out.append(float(x[K]) / fed_kg)
     return np.array(out)

@@ -1,0 +1,60 @@
+"""The study's horizon with the reduced mill (cosim.studies.mill_horizon): the command line on
+the committed calibration, and the DEM check's plumbing on a record the reduced model wrote
+itself (so the check must find no difference)."""
+import json
+
+import numpy as np
+import pytest
+
+from cosim.studies import mill_horizon
+from model.scenarios.mill.fines import KINETICS_BIN_S
+from model.scenarios.mill.population_balance import load_reduced
+
+
+def test_cli_prints_eta_every_5_s_to_30_s_and_writes_its_files(tmp_path, capsys):
+    assert mill_horizon.main(["--rotor-speed", "1500", "--until", "30", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "30.0" in text and "specific energy" in text
+    info = json.loads((tmp_path / "horizon.json").read_text())
+    eta = [r["eta"] for r in info["at"]]
+    assert [r["time_s"] for r in info["at"]] == [5.0, 10.0, 15.0, 20.0, 25.0, 30.0]
+    assert all(b >= a for a, b in zip(eta, eta[1:])) and 0 < eta[0] < 1
+    assert (tmp_path / "horizon.png").stat().st_size > 1000
+    assert mill_horizon.main(["--rotor-speed", "9000", "--out", str(tmp_path)]) == 2
+    assert "rotor_speed_rpm" in capsys.readouterr().err
+
+
+def _record_from_the_model(model, rpm, fed, T=0.5, arrive_s=0.05):
+    """A kinetics record as the DEM writes it, made by the reduced model (feed over arrive_s)."""
+    K = model.n_classes
+    x = np.zeros(K + 2)
+    bins, times, eta = [], [0.0], [0.0]
+    n = int(round(T / KINETICS_BIN_S))
+    for i in range(n):
+        t0 = i * KINETICS_BIN_S
+        f = fed / arrive_s if t0 < arrive_s - 1e-12 else 0.0
+        # mid-bin class masses (the bin mean to second order)
+        xm = model.advance(x, 0.5 * KINETICS_BIN_S, rpm, f)
+        x1 = model.advance(x, KINETICS_BIN_S, rpm, f)
+        bins.append(dict(t0_s=t0, duration_s=KINETICS_BIN_S, impacts=0, energy_J=0.0,
+                         broken_kg=[0.0] * K, class_kg_s=list(xm[:K] * KINETICS_BIN_S),
+                         passed_kg=float(x1[K] - x[K]), removed_kg=0.0, selection_kg=[0.0] * K))
+        x = x1
+        if (i + 1) % 10 == 0:
+            times.append((i + 1) * KINETICS_BIN_S)
+            eta.append(float(x[K]) / fed)
+    return dict(rotor_speed_rpm=rpm, seed=0, duration_s=T, fed_mass_kg=fed, bins=bins,
+                series=dict(time_s=times, eta=eta), classes=list(model.class_names),
+                progeny=model.progeny.tolist())
+
+
+def test_the_dem_check_finds_no_difference_on_a_record_of_the_model_itself(tmp_path):
+    model = load_reduced()
+    rec = _record_from_the_model(model, 2840.0, 0.0263)
+    (tmp_path / "kinetics_fake.json").write_text(json.dumps(rec))
+    chk = mill_horizon.check_against_dem(model, tmp_path, 2840.0)
+    assert chk["time_s"][-1] == pytest.approx(0.5)
+    assert np.max(np.abs(chk["reduced_mean"] - chk["dem_mean"])) < 5e-3
+    assert np.all(chk["dem_retained_mean"] == 0)
+    with pytest.raises(Exception, match="no DEM run at 1500"):
+        mill_horizon.check_against_dem(model, tmp_path, 1500.0)
