@@ -525,7 +525,10 @@ def build_reduced_mill(root, v, log=None):
     from model.scenarios.mill.kinetics import root_digest
     model = load_reduced()
     want = model.meta.get("root_model_digest")
-    if want and root_digest(root) != want:
+    if not want:
+        raise ParameterError("parameter fidelity = 'reduced': the reduced model file names no "
+                             "root_model_digest (re-run python -m model.scenarios.mill.kinetics)")
+    if root_digest(root) != want:
         raise ParameterError(
             f"parameter root_model_file = {v['root_model_file']!r}: fidelity 'reduced' is "
             f"calibrated for the root model {model.meta.get('root_model')!r} only; use fidelity "

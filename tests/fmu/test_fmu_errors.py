@@ -15,12 +15,23 @@ CASES = {
                            ["/nonexistent/root.json", "not found"]),
     "inconsistent_geometry": ({"hammer_length_m": 0.08}, {}, ["hammer", "hub"]),
     "bad_screen_model": ({"screen_model": "sieve"}, {}, ["screen_model", "sieve", "fines"]),
+    "bad_fidelity": ({"fidelity": "fast"}, {}, ["fidelity", "fast", "reduced"]),
+    "reduced_other_root": ({"fidelity": "reduced", "root_model_file": "ROOT_COPY"}, {},
+                           ["root_model_file", "reduced", "calibrated for the root model"]),
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_fmpy_gets_a_non_ok_status_and_a_readable_log(fmu_path, tmp_path, case):
     params, inputs, words = CASES[case]
+    if "ROOT_COPY" in params.values():   # another root model (a weaker bond): not the calibrated one
+        import json
+        from model.parameters import load_root_model
+        d = json.loads(open(load_root_model().source_path).read())
+        d["bond"]["critical_normal_stress_Pa"] *= 0.9
+        p = tmp_path / "other_root.json"
+        p.write_text(json.dumps(d))
+        params = {k: (str(p) if v == "ROOT_COPY" else v) for k, v in params.items()}
     code = f"""
     import json
     from fmpy.fmi1 import FMICallException
@@ -48,6 +59,14 @@ def test_fmpy_gets_a_non_ok_status_and_a_readable_log(fmu_path, tmp_path, case):
 @pytest.mark.parametrize("case", ["bad_parameter", "bad_input", "missing_root_model"])
 def test_libcosim_gets_a_failed_step_and_survives(fmu_path, tmp_path, case):
     params, inputs, words = CASES[case]
+    if "ROOT_COPY" in params.values():   # another root model (a weaker bond): not the calibrated one
+        import json
+        from model.parameters import load_root_model
+        d = json.loads(open(load_root_model().source_path).read())
+        d["bond"]["critical_normal_stress_Pa"] *= 0.9
+        p = tmp_path / "other_root.json"
+        p.write_text(json.dumps(d))
+        params = {k: (str(p) if v == "ROOT_COPY" else v) for k, v in params.items()}
     code = f"""
     import json
     from cosim.fmu_driver import run_libcosim
