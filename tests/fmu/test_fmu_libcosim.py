@@ -8,15 +8,24 @@ from tests.conftest import run_script
 pytestmark = pytest.mark.integration
 
 
-def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path):
+CONFIGS = {
+    # the DEM: a feed pulse and a speed step, 24 steps of 1 ms
+    "dem": ({"segment_pool": 2, "hammer_count": 5}, 1.0, (0.003, 0.015), 0.024, 1e-3),
+    # the reduced fidelity: the study's batch over a second, a speed step, 30 s in 24 steps
+    "reduced": ({"fidelity": "reduced"}, 0.0263, (1.0, 10.0), 30.0, 1.25),
+}
+
+
+@pytest.mark.parametrize("config", list(CONFIGS))
+def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path, config):
+    params, feed, (t_off, t_speed), stop, step = CONFIGS[config]
     code = f"""
     import json, sys
     from cosim.fmu_driver import run_fmpy, run_libcosim
     runner = run_libcosim if sys.argv[-1] == "libcosim" else run_fmpy
-    inp = [(0.0, {{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}}),
-           (0.003, {{"feed_rate_kg_s": 0.0}}), (0.015, {{"rotor_speed_rpm": 3300.0}})]
-    r = runner({str(fmu_path)!r}, {{"segment_pool": 2, "hammer_count": 5}}, inp,
-               stop_time_s=0.024, step_s=1e-3)
+    inp = [(0.0, {{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": {feed!r}}}),
+           ({t_off!r}, {{"feed_rate_kg_s": 0.0}}), ({t_speed!r}, {{"rotor_speed_rpm": 3300.0}})]
+    r = runner({str(fmu_path)!r}, {params!r}, inp, stop_time_s={stop!r}, step_s={step!r})
     print(json.dumps({{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items()
                       if k not in ("log",)}}))
     """
@@ -36,7 +45,7 @@ def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path):
     f, c = script_runs["fmpy"], script_runs["libcosim"]
     assert f["status"] == c["status"] == "ok"
     assert len(c["time_s"]) == 24 and len(f["time_s"]) == 25  # libcosim: after each step
-    np.testing.assert_allclose(c["time_s"], f["time_s"][1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c["time_s"], f["time_s"][1:], rtol=0, atol=1e-9 * stop)
     for k in f:
         if k in ("time_s", "status", "wall_s"):
             continue
