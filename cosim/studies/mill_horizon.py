@@ -47,7 +47,6 @@ def horizon(model, rotor_speed_rpm, until_s, fed_kg=FED_MASS_KG, every_s=5.0, lo
 def check_against_dem(model, runs_dir, rotor_speed_rpm):
     """Reduced model from each long DEM run's state at the calibration window's start, and
     both eta(t) on the DEM's output times; the DEM's seed mean and sd."""
-    from model.scenarios.mill.fines import KINETICS_BIN_S
     from model.scenarios.mill.population_balance import (arrivals_from_record, predict_eta,
                                                          removals_from_record, state_from_record)
     from model.validation import ParameterError
@@ -78,9 +77,8 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
     # which never passes (the reduced model grinds it on)
     ret = []
     for r in recs:
-        tb = np.array([b["t0_s"] + KINETICS_BIN_S for b in r["bins"]])       # bin ends
-        cum = np.cumsum([b["removed_kg"] for b in r["bins"]]) / r["fed_mass_kg"]
-        ret.append(np.interp(t, tb, cum, left=0.0))
+        tb, cum = removals_from_record(r)
+        ret.append(np.interp(t, tb, cum / r["fed_mass_kg"], left=0.0))
     ret = np.array(ret)
     sd = dem.std(axis=0, ddof=1) if len(recs) > 1 else np.full(t.size, math.nan)
     return dict(time_s=t, dem_eta=dem, reduced_eta=red, reduced_floor_eta=red_floor,

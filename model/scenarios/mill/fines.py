@@ -149,7 +149,7 @@ class FinesMixin:
             W = log["specific_energy_J_kg"][use][:, None]
             fm = self.fines
             sel = -np.expm1(-fm.f_x[None, :] * np.maximum(0.0, W - np.minimum(fm.w_min, 1e300)[None, :]))
-            kb["selection_kg"] = kb.get("selection_kg", 0.0) + (sim.mass[p[use]][:, None] * sel).sum(axis=0)
+            kb["selection_kg"] += (sim.mass[p[use]][:, None] * sel).sum(axis=0)
             kb["impacts"] += int(use.sum())
             self.fines_impacts += int(use.sum())
             self.fines_bonded_contacts = getattr(self, "fines_bonded_contacts", 0) + int(bonded.sum())

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from model.parameters import load_root_model
+from model.scenarios.mill.fines_calibration import _git_commit
 from model.scenarios.mill.population_balance import REDUCED_FILE, BatchGrinding
 from model.validation import ParameterError
 
@@ -120,14 +120,6 @@ def root_digest(root):
     """sha256 of the root model's content (what the reduced model was calibrated with)."""
     import hashlib
     return hashlib.sha256(json.dumps(root.to_dict(), sort_keys=True).encode()).hexdigest()
-
-
-def _git_commit():
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                              capture_output=True, text=True, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=WINDOW_FROM_S,
