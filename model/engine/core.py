@@ -34,25 +34,33 @@ STATUS_RUNAWAY = 2
 STATUS_TOO_FAST = 3
 
 
+SPREAD_BLOCK = 8  # chunks a thread takes in a row (see spread)
+
+
 @njit(cache=True, inline="always")
 def spread(it, m):
-    """The chunk that parallel iteration ``it`` of ``m`` works on: the bit reversal of ``it``
-    when m is a power of two (else ``it``). numba splits a prange into one contiguous block
-    of iterations per thread; reversed bits give every block chunks from all over the
-    particle (or bond) range, so a thread is not left with the inactive particles of parked
-    or discharged segments, which lie together. Each chunk still keeps its own partial sums,
-    so the results are those of any other order, bit for bit."""
+    """The chunk that parallel iteration ``it`` of ``m`` works on: runs of SPREAD_BLOCK
+    neighbouring chunks, the runs in bit-reversed order (m / SPREAD_BLOCK a power of two,
+    else the natural order). numba splits a prange into one contiguous block of iterations
+    per thread; reversed runs give every thread chunks from all over the particle (or bond)
+    range, so a thread is not left with the inactive particles of parked or discharged
+    segments, which lie together, while within a run a thread walks memory forwards (one
+    chunk at a time in bit-reversed order cost 1.3x in the gather on one thread). Each
+    chunk keeps its own partial sums, so the results are those of any other order, bit for
+    bit, for every thread count."""
     x = np.int64(it)  # a prange index can be unsigned: int64 + uint64 would unify to float
-    mm = np.int64(m)
-    if mm < 2 or (mm & (mm - 1)) != 0:
+    mm = np.int64(m) // SPREAD_BLOCK
+    if mm < 2 or (mm & (mm - 1)) != 0 or np.int64(m) % SPREAD_BLOCK != 0:
         return x
+    k = x % SPREAD_BLOCK
+    x = x // SPREAD_BLOCK
     r = np.int64(0)
     b = mm >> 1
     while b > 0:
         r = (r << 1) | (x & 1)
         x >>= 1
         b >>= 1
-    return r
+    return r * SPREAD_BLOCK + k
 
 
 @njit(cache=True, inline="always")
@@ -592,7 +600,12 @@ MAX_CULLED_WALLS = 62
 
 @njit(cache=True, parallel=True)
 def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall_param,
-               grid_lo, grid_cell, grid_dims, near, wall_ref):
+               grid_lo, grid_cell, grid_dims, grid_off, cell_start, near, wall_ref):
+    """near[i]: bit w set where particle i may touch wall w before the next neighbour-list
+    rebuild (it moves less than half the skin until then; margin = the skin): planes and
+    cylinders by distance, meshes where a cell of the wall's grid within the margin of i
+    lists a triangle (the contact search looks only at the cell of i's centre, so a
+    particle whose cells are all empty finds no contact there). -1: every wall."""
     n = pos.shape[0]
     nw = wall_type.shape[0]
     for w in range(nw):
@@ -626,15 +639,32 @@ def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall
                     rc = wall_param[w, 0]
                     hit = abs(bz) <= wall_param[w, 1] + rr and rho > rc - rr and rho < rc + rr
                 elif t == 2:
-                    h = grid_cell[w]
-                    hit = (bx > grid_lo[w, 0] - margin and by > grid_lo[w, 1] - margin
-                           and bz > grid_lo[w, 2] - margin
-                           and bx < grid_lo[w, 0] + grid_dims[w, 0] * h + margin
-                           and by < grid_lo[w, 1] + grid_dims[w, 1] * h + margin
-                           and bz < grid_lo[w, 2] + grid_dims[w, 2] * h + margin)
+                    hit = _mesh_cells_listed(w, bx, by, bz, margin, grid_lo, grid_cell,
+                                             grid_dims, grid_off, cell_start)
                 if hit:
                     bits |= np.int64(1) << np.int64(w)
             near[i] = bits
+
+
+@njit(cache=True, inline="always")
+def _mesh_cells_listed(w, bx, by, bz, margin, grid_lo, grid_cell, grid_dims, grid_off,
+                       cell_start):
+    """True where a cell of mesh wall w's grid overlapping the box (bx, by, bz) +- margin
+    (body frame) lists a triangle."""
+    h = grid_cell[w]
+    x0 = max(0, int(math.floor((bx - margin - grid_lo[w, 0]) / h)))
+    x1 = min(grid_dims[w, 0] - 1, int(math.floor((bx + margin - grid_lo[w, 0]) / h)))
+    y0 = max(0, int(math.floor((by - margin - grid_lo[w, 1]) / h)))
+    y1 = min(grid_dims[w, 1] - 1, int(math.floor((by + margin - grid_lo[w, 1]) / h)))
+    z0 = max(0, int(math.floor((bz - margin - grid_lo[w, 2]) / h)))
+    z1 = min(grid_dims[w, 2] - 1, int(math.floor((bz + margin - grid_lo[w, 2]) / h)))
+    for z in range(z0, z1 + 1):
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                c = grid_off[w] + (z * grid_dims[w, 1] + y) * grid_dims[w, 0] + x
+                if cell_start[c + 1] > cell_start[c]:
+                    return True
+    return False
 
 
 @njit(cache=True)
@@ -684,6 +714,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
     nw = wall_type.shape[0]
     ev_cap = ev_int.shape[1]
     bufs = np.empty((N_CHUNKS, MAX_WALL_CONTACTS, 7))
+    sums = np.empty((N_CHUNKS, n // N_CHUNKS + 1, 6))
     for it in prange(N_CHUNKS):
         c = spread(it, N_CHUNKS)
         a = c * n // N_CHUNKS
@@ -695,6 +726,7 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_t_ch[c, w, k] = 0.0
         for k in range(N_ENERGY):
             energy_ch[c, k] = 0.0
+        # pass 1: the pair and bond force sums of the chunk's particles (a lean loop)
         for i in range(a, b):
             if active[i] == 0:
                 continue
@@ -711,14 +743,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += pti[p, 0]
                 ty += pti[p, 1]
                 tz += pti[p, 2]
-                if track:
-                    energy_ch[c, 0] += pe[p, 0]
-                    energy_ch[c, 1] += pe[p, 1]
-                    energy_ch[c, 2] += pe[p, 2]
-                if rec and ponset[p] > 0.0:
-                    j = pair_j[p]
-                    u = ponset[p] * mass[j] / (mass[i] + mass[j])
-                    _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p], 0.5 * u * u)
             for q in range(rev_start[i], rev_start[i + 1]):
                 p = rev_pair[q]
                 fx -= pf[p, 0]
@@ -727,10 +751,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += ptj[p, 0]
                 ty += ptj[p, 1]
                 tz += ptj[p, 2]
-                if rec and ponset[p] > 0.0:
-                    j = pair_i[p]
-                    u = ponset[p] * mass[j] / (mass[i] + mass[j])
-                    _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p], 0.5 * u * u)
             for q in range(bond_start[i], bond_start[i + 1]):
                 fx += bf[q, 0]
                 fy += bf[q, 1]
@@ -738,8 +758,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += bti[q, 0]
                 ty += bti[q, 1]
                 tz += bti[q, 2]
-                if track:
-                    energy_ch[c, 4] += be[q]
             for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
                 p = bond_rev[q]
                 fx -= bf[p, 0]
@@ -748,6 +766,47 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += btj[p, 0]
                 ty += btj[p, 1]
                 tz += btj[p, 2]
+            sc = sums[c, i - a]
+            sc[0] = fx
+            sc[1] = fy
+            sc[2] = fz
+            sc[3] = tx
+            sc[4] = ty
+            sc[5] = tz
+        # pass 2, particle by particle in the same order: the energy ledger and the impact
+        # log of the pairs and bonds, then walls, gravity, damping and the kick
+        for i in range(a, b):
+            if active[i] == 0:
+                continue
+            sc = sums[c, i - a]
+            fx = sc[0]
+            fy = sc[1]
+            fz = sc[2]
+            tx = sc[3]
+            ty = sc[4]
+            tz = sc[5]
+            if track or rec:
+                for p in range(pair_start[i], pair_start[i + 1]):
+                    if track:
+                        energy_ch[c, 0] += pe[p, 0]
+                        energy_ch[c, 1] += pe[p, 1]
+                        energy_ch[c, 2] += pe[p, 2]
+                    if rec and ponset[p] > 0.0:
+                        j = pair_j[p]
+                        u = ponset[p] * mass[j] / (mass[i] + mass[j])
+                        _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p],
+                                    0.5 * u * u)
+                if rec:
+                    for q in range(rev_start[i], rev_start[i + 1]):
+                        p = rev_pair[q]
+                        if ponset[p] > 0.0:
+                            j = pair_i[p]
+                            u = ponset[p] * mass[j] / (mass[i] + mass[j])
+                            _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j,
+                                        ponset[p], 0.5 * u * u)
+                if track:
+                    for q in range(bond_start[i], bond_start[i + 1]):
+                        energy_ch[c, 4] += be[q]
             ri = radius[i]
             ni = near[i]
             for w in range(nw):
@@ -760,10 +819,12 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                                          grid_cell, grid_dims, grid_off, cell_start,
                                          cell_tris, buf)
                 if m == 0:
-                    wall_hist[i, w, 0] = 0.0
-                    wall_hist[i, w, 1] = 0.0
-                    wall_hist[i, w, 2] = 0.0
-                    wall_hist[i, w, 3] = 0.0
+                    if wall_hist[i, w, 3] != 0.0 or wall_hist[i, w, 0] != 0.0 \
+                            or wall_hist[i, w, 1] != 0.0 or wall_hist[i, w, 2] != 0.0:
+                        wall_hist[i, w, 0] = 0.0  # written only when set: the history
+                        wall_hist[i, w, 1] = 0.0  # array stays clean in the cache
+                        wall_hist[i, w, 2] = 0.0
+                        wall_hist[i, w, 3] = 0.0
                     continue
                 touching = wall_hist[i, w, 3] != 0.0
                 mw = wall_mat[w]
@@ -989,7 +1050,8 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             x_ref[:, :] = pos
             rebuilds += 1
             wall_reach(pos, radius, active, skin if cull_walls else -1.0, wall_type, wall_origin,
-                       wall_R, wall_param, grid_lo, grid_cell, grid_dims, wall_near, wall_ref)
+                       wall_R, wall_param, grid_lo, grid_cell, grid_dims, grid_off, cell_start,
+                       wall_near, wall_ref)
         walls_static(wall_origin, wall_R, wall_ref, static)
         pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                     pair_i, pair_j, pair_hist, pf, pti, ptj, pe,

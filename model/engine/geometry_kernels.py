@@ -1,6 +1,8 @@
 """Contact geometry of a sphere against the analytic and meshed walls (numba)."""
 import math
 
+import numpy as np
+
 from numba import njit
 
 
@@ -133,8 +135,15 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
         c = grid_off[w] + (iz * grid_dims[w, 1] + iy) * grid_dims[w, 0] + ix
         m = 0
         maxc = buf.shape[0]
+        r2_plane = r * r * (1.0 + 1e-9)
         for s in range(cell_start[c], cell_start[c + 1]):
             k = cell_tris[s]
+            # plane test first: the distance to the triangle is at least the distance to
+            # its plane (tri[k, 3] is the unit face normal; the margin keeps it exact)
+            dn = ((bx - tri[k, 0, 0]) * tri[k, 3, 0] + (by - tri[k, 0, 1]) * tri[k, 3, 1]
+                  + (bz - tri[k, 0, 2]) * tri[k, 3, 2])
+            if dn * dn > r2_plane:
+                continue
             qx, qy, qz = closest_point_triangle(
                 bx, by, bz, tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2],
                 tri[k, 1, 0], tri[k, 1, 1], tri[k, 1, 2], tri[k, 2, 0], tri[k, 2, 1], tri[k, 2, 2])
@@ -187,3 +196,52 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
                     buf[a, q] = tmp
         return m
     return 0
+
+
+@njit(cache=True)
+def bin_triangles(t, lo, h, dims, reach):
+    """Cell lists of a mesh grid: triangle k goes into cell c when c overlaps k's bounding
+    box grown by ``reach`` and the distance from c's centre to the triangle is below
+    ``reach`` + c's half diagonal: both hold wherever a sphere of radius <= reach centred
+    in c touches k, so the contact search finds every contact in its cell's list (a cell's
+    list is in ascending triangle order). Returns (starts (ncell + 1,), triangle indices)."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ncell = nx * ny * nz
+    lim = reach + 0.5 * math.sqrt(3.0) * h
+    lim = lim * (1.0 + 1e-9)
+    lim2 = lim * lim
+    count = np.zeros(ncell + 1, np.int64)
+    out = np.empty(0, np.int64)
+    for sweep in range(2):
+        fill = count[:ncell].copy() if sweep == 1 else count  # sweep 1: write positions
+        if sweep == 1:
+            out = np.empty(count[ncell], np.int64)
+        for k in range(t.shape[0]):
+            i0 = np.empty(3, np.int64)
+            i1 = np.empty(3, np.int64)
+            for a in range(3):
+                mn = min(t[k, 0, a], t[k, 1, a], t[k, 2, a])
+                mx = max(t[k, 0, a], t[k, 1, a], t[k, 2, a])
+                i0[a] = max(0, min(dims[a] - 1, int(math.floor((mn - reach - lo[a]) / h))))
+                i1[a] = max(0, min(dims[a] - 1, int(math.floor((mx + reach - lo[a]) / h))))
+            for z in range(i0[2], i1[2] + 1):
+                for y in range(i0[1], i1[1] + 1):
+                    for x in range(i0[0], i1[0] + 1):
+                        px = lo[0] + (x + 0.5) * h
+                        py = lo[1] + (y + 0.5) * h
+                        pz = lo[2] + (z + 0.5) * h
+                        qx, qy, qz = closest_point_triangle(
+                            px, py, pz, t[k, 0, 0], t[k, 0, 1], t[k, 0, 2], t[k, 1, 0],
+                            t[k, 1, 1], t[k, 1, 2], t[k, 2, 0], t[k, 2, 1], t[k, 2, 2])
+                        if (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2 >= lim2:
+                            continue
+                        c = (z * ny + y) * nx + x
+                        if sweep == 0:
+                            count[c + 1] += 1
+                        else:
+                            out[fill[c]] = k
+                            fill[c] += 1
+        if sweep == 0:
+            for c in range(ncell):
+                count[c + 1] += count[c]
+    return count, out

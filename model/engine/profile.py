@@ -79,7 +79,8 @@ def _profile(sim, nsteps):
             core.wall_reach(sim.pos, sim.radius, sim.active,
                             sim.skin if getattr(sim, "cull_walls", True) else -1.0, sim.wall_type,
                             sim.wall_origin, sim.wall_R, sim.wall_param, sim._grid_lo,
-                            sim._grid_cell, sim._grid_dims, sim.wall_near, sim.wall_ref)
+                            sim._grid_cell, sim._grid_dims, sim._grid_off, sim._cell_start,
+                            sim.wall_near, sim.wall_ref)
             t3b = clock()
             acc["neighbour_rebuild"] += t3b - t3
             t3 = t3b

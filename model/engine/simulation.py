@@ -18,6 +18,7 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 from model.engine import core
+from model.engine.geometry_kernels import bin_triangles
 from model.engine.neighbour import build_pairs, build_reverse
 from model.engine.timestep import BOND_FRACTION, stable_time_step
 from model.validation import ParameterError, check_range, positive, non_negative
@@ -430,29 +431,19 @@ class Simulation:
             while np.prod(np.ceil((bmax - bmin) / h)) > 2_000_000:
                 h *= 1.25
             d = np.maximum(1, np.ceil((bmax - bmin) / h)).astype(np.int64)
-            tmin = np.floor((t.min(axis=1) - rmax - bmin) / h).astype(np.int64).clip(0, d - 1)
-            tmax = np.floor((t.max(axis=1) + rmax - bmin) / h).astype(np.int64).clip(0, d - 1)
-            ncell = int(np.prod(d))
-            buckets = [[] for _ in range(ncell)]
-            for k in range(len(t)):
-                for z in range(tmin[k, 2], tmax[k, 2] + 1):
-                    for y in range(tmin[k, 1], tmax[k, 1] + 1):
-                        for x in range(tmin[k, 0], tmax[k, 0] + 1):
-                            buckets[(z * d[1] + y) * d[0] + x].append(ntri + k)
-            cnt = np.array([len(b) for b in buckets], np.int64)
-            st = np.zeros(ncell + 1, np.int64)
-            np.cumsum(cnt, out=st[1:])
+            st, lst = bin_triangles(np.ascontiguousarray(t, dtype=float), bmin, float(h), d,
+                                    float(rmax))
             base = sum(len(l) for l in lists)
             starts.append(st + base)
-            lists.append(np.array([k for b in buckets for k in b], np.int64))
-            tris.append(t)
+            lists.append(lst + ntri)
+            tris.append(_with_normals(t))
             lo.append(bmin)
             cell.append(h)
             dims.append(d)
             off.append(ncell_total)
-            ncell_total += ncell + 1
+            ncell_total += int(np.prod(d)) + 1
             ntri += len(t)
-        self._tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        self._tri = np.concatenate(tris) if tris else np.zeros((0, 4, 3))
         self._grid_lo = np.array(lo, float).reshape(-1, 3)
         self._grid_cell = np.array(cell, float)
         self._grid_dims = np.array(dims, np.int64).reshape(-1, 3)
@@ -545,7 +536,8 @@ class Simulation:
         core.wall_reach(self.pos, self.radius, self.active,
                         self.skin if getattr(self, "cull_walls", True) else -1.0, self.wall_type,
                         self.wall_origin, self.wall_R, self.wall_param, self._grid_lo,
-                        self._grid_cell, self._grid_dims, self.wall_near, self.wall_ref)
+                        self._grid_cell, self._grid_dims, self._grid_off, self._cell_start,
+                        self.wall_near, self.wall_ref)
 
     def _args(self):
         return (self.pos, self.vel, self.omega, self.quat, self.force, self.torque, self.radius,
@@ -928,6 +920,15 @@ class Simulation:
         w = self.wall(name)
         v, f = w.mesh
         return v @ self.wall_R[w.index].T + self.wall_origin[w.index], f
+
+
+def _with_normals(t):
+    """Body-frame triangles (k, 3, 3) -> (k, 4, 3): row 3 is the unit face normal (zero for
+    a degenerate triangle), for the contact search's plane test."""
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    l = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, l, out=np.zeros_like(n), where=l > 0)
+    return np.ascontiguousarray(np.concatenate([t, n[:, None, :]], axis=1))
 
 
 HIST_WIDTH = 4  # contact history columns: tangential spring (3), touching flag (1)
