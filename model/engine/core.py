@@ -72,7 +72,9 @@ def _cross(ax, ay, az, bx, by, bz):
 def kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, inertia, active,
                             x_ref):
     """Half kick and drift (rotations by quaternion), and the largest squared displacement
-    since the last neighbour-list build, in one parallel region over the fixed chunks."""
+    since the last neighbour-list build, in one parallel region over the fixed chunks.
+    The orientations (quat) feed no force law: they are for output, so the small-angle
+    series there (equal to sin/cos to round-off) leaves every trajectory bit for bit."""
     n = pos.shape[0]
     out = np.zeros(N_CHUNKS)
     for it in prange(N_CHUNKS):
@@ -93,8 +95,14 @@ def kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, iner
             w = math.sqrt(wx * wx + wy * wy + wz * wz)
             if w > 0.0:
                 half = 0.5 * w * dt
-                s = math.sin(half) / w
-                a0, a1, a2, a3 = math.cos(half), s * wx, s * wy, s * wz
+                if half < 1e-2:  # series to round-off (next terms ~ half^8 / 8!: < 1e-20)
+                    h2 = half * half
+                    c0 = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)))
+                    s = 0.5 * dt * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0))))
+                else:
+                    c0 = math.cos(half)
+                    s = math.sin(half) / w
+                a0, a1, a2, a3 = c0, s * wx, s * wy, s * wz
                 q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
                 quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
                 quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2

@@ -126,3 +126,55 @@ def test_one_way_plane_stops_what_comes_from_its_side_and_passes_the_rest():
     assert sim.pos[0, 2] < -1e-3 and -2.0 < sim.vel[0, 2] < -0.1  # stopped, sent back down
     assert sim.pos[1, 2] < -0.005 and sim.vel[1, 2] == pytest.approx(-2.0)  # passed
     assert sim.kinetic_energy() <= e0
+
+
+def test_mesh_cells_list_every_triangle_a_sphere_in_them_can_touch():
+    """The contact search looks only at the triangles of the cell of a sphere's centre
+    (``geometry_kernels.bin_triangles``): for 4,000 random centres around a closed mesh (a
+    box turned off the axes, triangles of many sizes), every triangle within the largest
+    radius of the centre (brute force) is in that cell's list, and the lists are shorter
+    than those of bounding-box binning (the pruning is real)."""
+    from model.engine.geometry_kernels import closest_point_triangle
+    from model.geometry import box
+    rng = np.random.default_rng(7)
+    a = 0.4
+    rot = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    m = box((-6e-3, -4e-3, -3e-3), (6e-3, 4e-3, 3e-3)).transformed(rot)
+    sim = Simulation(make_materials())
+    sim.add_particles(np.zeros((1, 3)), R, "root")
+    sim.add_mesh("body", m, "steel")
+    sim._build_mesh_grids()
+    lo, h, d = sim._grid_lo[0], sim._grid_cell[0], sim._grid_dims[0]
+    tri = sim._tri[:, :3]
+    assert np.allclose(np.einsum("kj,kj->k", sim._tri[:, 3], tri[:, 1] - tri[:, 0]), 0.0)
+    found = 0
+    for p in lo + rng.random((4000, 3)) * d * h:
+        ix = np.minimum(np.floor((p - lo) / h).astype(int), d - 1)
+        c = (ix[2] * d[1] + ix[1]) * d[0] + ix[0]
+        listed = set(sim._cell_tris[sim._cell_start[c]:sim._cell_start[c + 1]].tolist())
+        for k in range(len(tri)):
+            q = np.array(closest_point_triangle(*p, *tri[k, 0], *tri[k, 1], *tri[k, 2]))
+            if np.sum((p - q) ** 2) < R * R:
+                found += 1
+                assert k in listed
+    assert found > 500
+    # bounding-box binning (grown by the radius) lists more
+    tmin = np.floor((tri.min(axis=1) - R - lo) / h).astype(int).clip(0, d - 1)
+    tmax = np.floor((tri.max(axis=1) + R - lo) / h).astype(int).clip(0, d - 1)
+    aabb = int(np.prod(tmax - tmin + 1, axis=1).sum())
+    assert len(sim._cell_tris) < 0.9 * aabb
+
+
+def test_orientation_follows_the_spin_exactly_with_small_and_large_steps():
+    """A free sphere spinning about z: its quaternion after n steps is (cos(w t / 2), 0, 0,
+    sin(w t / 2)) to 1e-12, with the small-angle series (w dt / 2 < 1e-2) and with
+    sin/cos."""
+    for w in (3.0e2, 5.0e5):
+        sim = Simulation(make_materials())
+        sim.add_particles(np.zeros((1, 3)), R, "root")
+        sim.omega[0] = (0.0, 0.0, w)
+        sim.set_time_step(1e-7 if w < 1e3 else 1e-7 * 0.5)
+        sim.run(400)
+        t = sim.time_s
+        ref = np.array([math.cos(0.5 * w * t), 0.0, 0.0, math.sin(0.5 * w * t)])
+        assert np.abs(sim.quat[0] - ref).max() < 1e-12, (w, sim.quat[0], ref)
