@@ -135,9 +135,9 @@ PARAMETERS = [
     ("segment_pool", "Integer", "", 1, 200, 10,
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
-    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.15,
-     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.15; "
-     "0.3 runs ~3x faster but moves breakage rate and power beyond their seed scatter: README)"),
+    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.3,
+     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.3: "
+     "within the seed scatter of 0.15 at half the steps, README 'Mill speed')"),
     ("screen_model", "String", "", None, None, "fragments",
      "what passes the screen: 'fragments' (fragments of at most one element pass whole) or "
      "'fines' (only material finer than the aperture, by the sub-grid fines law of "

@@ -115,11 +115,13 @@ def test_two_instances_stepped_alternately_match_separate_runs(fmu_path, tmp_pat
 def test_any_communication_step_size(fmu_path, tmp_path):
     """Steps that are not whole numbers of DEM steps, long and short, and one shorter than
     half a DEM step: the DEM's clock stays within half a DEM step of the FMU's, without
-    drift; the sub-step step runs nothing and keeps the outputs."""
+    drift; the sub-step step runs nothing and keeps the outputs. The share 0.15 fixes the
+    DEM step at 4.5e-7 s, so half a step is the 2.5e-7 s asserted (the clock's rule does not
+    depend on the share)."""
     code = f"""
     import json
     from cosim.fmu_driver import FmpyInstance
-    inst = FmpyInstance({str(fmu_path)!r}, "m", {{"segment_pool": 1}})
+    inst = FmpyInstance({str(fmu_path)!r}, "m", {{"segment_pool": 1, "time_step_fraction": 0.15}})
     inst.set({{"rotor_speed_rpm": 2840.0, "feed_rate_kg_s": 1.0}})
     out = []
     for h in [0.5e-3, 1.7e-3, 0.3e-3, 2.5e-3, 1e-7, 1.3e-3, 0.77e-3]:

@@ -81,12 +81,15 @@ scatter by 6 % / 23 % / 67 % (1 sigma of F_R). r' = 2 mm (3.5 elements across) i
 coarse: one of its 4 packings jams and carries almost no load.
 
 Time step. The coarse bonds set it (Hertz impacts at twice the tip speed allow ~5x more):
-``time_step_fraction`` (default 0.15, the engine's) of the bonds' Verlet limit 2/omega, and
-optionally rotational inertia scaling (``rotational_inertia_scale``: a factor >= 1 or "auto",
-so rotation limits the step no more than translation; default 1 = none). 0.3 with "auto"
-gives dt 1.44e-6 s instead of 4.58e-7 s at r' = 1.5 mm (3.1x fewer steps), but it moves the
-breakage rate and power by more than their seed scatter (README, "Mill speed": eta at 0.2 s
-0.670 -> 0.800 at 2840 r/min, power 1129 -> 1010 W), so it is not the default.
+``time_step_fraction`` (default 0.3; the engine's own default, used by the compression test,
+is 0.15) of the bonds' Verlet limit 2/omega, and optionally rotational inertia scaling
+(``rotational_inertia_scale``: a factor >= 1 or "auto", so rotation limits the step no more
+than translation; default 1 = none). 0.3 gives dt 9.1e-7 s instead of 4.5e-7 s at r' =
+1.5 mm and keeps the breakage rate and power within their seed scatter (README, "Mill
+speed": 8 seeds at 1500 r/min, 4 at 2840 and 3500); its cost is Verlet's dispersion, +2.0 %
+on the fastest bond mode (tests/engine/test_engine_time_step_options.py). The inertia
+scaling moves the results beyond their scatter (eta at 0.2 s 0.670 -> 0.800 at 2840 r/min,
+power 1129 -> 1010 W), so it is not the default.
 
 Power. The rotor is one kinematic wall turning at the prescribed speed. Shaft torque about
 the rotor axis T = -(angular impulse of the particles on the rotor about its axis) / dt,
