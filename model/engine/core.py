@@ -722,7 +722,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
     nw = wall_type.shape[0]
     ev_cap = ev_int.shape[1]
     bufs = np.empty((N_CHUNKS, MAX_WALL_CONTACTS, 7))
-    sums = np.empty((N_CHUNKS, n // N_CHUNKS + 1, 6))
     for it in prange(N_CHUNKS):
         c = spread(it, N_CHUNKS)
         a = c * n // N_CHUNKS
@@ -734,7 +733,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_t_ch[c, w, k] = 0.0
         for k in range(N_ENERGY):
             energy_ch[c, k] = 0.0
-        # pass 1: the pair and bond force sums of the chunk's particles (a lean loop)
         for i in range(a, b):
             if active[i] == 0:
                 continue
@@ -751,6 +749,14 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += pti[p, 0]
                 ty += pti[p, 1]
                 tz += pti[p, 2]
+                if track:
+                    energy_ch[c, 0] += pe[p, 0]
+                    energy_ch[c, 1] += pe[p, 1]
+                    energy_ch[c, 2] += pe[p, 2]
+                if rec and ponset[p] > 0.0:
+                    j = pair_j[p]
+                    u = ponset[p] * mass[j] / (mass[i] + mass[j])
+                    _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p], 0.5 * u * u)
             for q in range(rev_start[i], rev_start[i + 1]):
                 p = rev_pair[q]
                 fx -= pf[p, 0]
@@ -759,6 +765,10 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += ptj[p, 0]
                 ty += ptj[p, 1]
                 tz += ptj[p, 2]
+                if rec and ponset[p] > 0.0:
+                    j = pair_i[p]
+                    u = ponset[p] * mass[j] / (mass[i] + mass[j])
+                    _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p], 0.5 * u * u)
             for q in range(bond_start[i], bond_start[i + 1]):
                 fx += bf[q, 0]
                 fy += bf[q, 1]
@@ -766,6 +776,8 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += bti[q, 0]
                 ty += bti[q, 1]
                 tz += bti[q, 2]
+                if track:
+                    energy_ch[c, 4] += be[q]
             for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
                 p = bond_rev[q]
                 fx -= bf[p, 0]
@@ -774,47 +786,6 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tx += btj[p, 0]
                 ty += btj[p, 1]
                 tz += btj[p, 2]
-            sc = sums[c, i - a]
-            sc[0] = fx
-            sc[1] = fy
-            sc[2] = fz
-            sc[3] = tx
-            sc[4] = ty
-            sc[5] = tz
-        # pass 2, particle by particle in the same order: the energy ledger and the impact
-        # log of the pairs and bonds, then walls, gravity, damping and the kick
-        for i in range(a, b):
-            if active[i] == 0:
-                continue
-            sc = sums[c, i - a]
-            fx = sc[0]
-            fy = sc[1]
-            fz = sc[2]
-            tx = sc[3]
-            ty = sc[4]
-            tz = sc[5]
-            if track or rec:
-                for p in range(pair_start[i], pair_start[i + 1]):
-                    if track:
-                        energy_ch[c, 0] += pe[p, 0]
-                        energy_ch[c, 1] += pe[p, 1]
-                        energy_ch[c, 2] += pe[p, 2]
-                    if rec and ponset[p] > 0.0:
-                        j = pair_j[p]
-                        u = ponset[p] * mass[j] / (mass[i] + mass[j])
-                        _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j, ponset[p],
-                                    0.5 * u * u)
-                if rec:
-                    for q in range(rev_start[i], rev_start[i + 1]):
-                        p = rev_pair[q]
-                        if ponset[p] > 0.0:
-                            j = pair_i[p]
-                            u = ponset[p] * mass[j] / (mass[i] + mass[j])
-                            _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, j,
-                                        ponset[p], 0.5 * u * u)
-                if track:
-                    for q in range(bond_start[i], bond_start[i + 1]):
-                        energy_ch[c, 4] += be[q]
             ri = radius[i]
             ni = near[i]
             for w in range(nw):
@@ -827,12 +798,10 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                                          grid_cell, grid_dims, grid_off, cell_start,
                                          cell_tris, buf)
                 if m == 0:
-                    if wall_hist[i, w, 3] != 0.0 or wall_hist[i, w, 0] != 0.0 \
-                            or wall_hist[i, w, 1] != 0.0 or wall_hist[i, w, 2] != 0.0:
-                        wall_hist[i, w, 0] = 0.0  # written only when set: the history
-                        wall_hist[i, w, 1] = 0.0  # array stays clean in the cache
-                        wall_hist[i, w, 2] = 0.0
-                        wall_hist[i, w, 3] = 0.0
+                    wall_hist[i, w, 0] = 0.0
+                    wall_hist[i, w, 1] = 0.0
+                    wall_hist[i, w, 2] = 0.0
+                    wall_hist[i, w, 3] = 0.0
                     continue
                 touching = wall_hist[i, w, 3] != 0.0
                 mw = wall_mat[w]
