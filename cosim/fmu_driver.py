@@ -23,6 +23,18 @@ from pathlib import Path
 import numpy as np
 
 
+def exit_after_fmu(rc):
+    """End a command-line study that may have run the FMU in this process: flush and leave
+    with ``os._exit(rc)``, after every result is written, so the known abort at exit
+    (README, the FMU's "Known issue": a corrupted heap found by an exit handler, about 1 in
+    20-30 processes) cannot turn a finished study into a failed one."""
+    import os
+    import sys
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(rc or 0))
+
+
 def fmu_digest(fmu_path):
     """sha256 of what an FMU computes with: every file in it (names and contents) except the
     parts a rebuild changes without changing the model (the model description's guid and

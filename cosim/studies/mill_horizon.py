@@ -274,4 +274,5 @@ def _main_fmu(a):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from cosim.fmu_driver import exit_after_fmu
+    exit_after_fmu(main())

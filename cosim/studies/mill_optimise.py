@@ -1685,4 +1685,5 @@ def main(argv=None, evaluate=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from cosim.fmu_driver import exit_after_fmu
+    exit_after_fmu(main())

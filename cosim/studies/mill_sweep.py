@@ -641,4 +641,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from cosim.fmu_driver import exit_after_fmu
+    exit_after_fmu(main())
