@@ -281,27 +281,68 @@ _U3 = np.uint64(3)
 def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                 bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
-                bond_break_time, bond_break_mode, bf, bti, btj, be):
-    """Parallel-bond forces (bf, torques bti on i and btj on j, breakage energy be) and
-    state update of one step; dt = 0 gives the forces of the current state. All (n, 3)
-    arrays must be C-contiguous: ``_bond_blocks`` gets them as flat (3 n) views."""
+                bond_break_time, bond_break_mode, live, bf, bti, btj, be):
+    """Parallel-bond forces of the bonds ``live`` (ascending bond ids, see ``live_bonds``)
+    and their state update of one step; dt = 0 gives the forces of the current state.
+    Row k of bf (force), bti (torque on i), btj (torque on j) and be (breakage energy)
+    belongs to bond live[k]; a listed bond that is broken gets zeros. All (n, 3) arrays
+    must be C-contiguous: ``_bond_blocks`` gets them as flat (3 n) views."""
     n3 = 3 * pos.shape[0]
     nb3 = 3 * bond_i.shape[0]
+    nl3 = 3 * live.shape[0]
     _bond_blocks(dt, time, pos.reshape(n3), vel.reshape(n3), omega.reshape(n3), radius,
                  bond_i, bond_j, bond_intact, bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                  bond_fn, bond_fs.reshape(nb3), bond_mn, bond_mb.reshape(nb3),
                  bond_nrm.reshape(nb3), bond_sigma, bond_tau, bond_break_time,
-                 bond_break_mode, bf.reshape(nb3), bti.reshape(nb3), btj.reshape(nb3), be)
+                 bond_break_mode, live, bf.reshape(nl3), bti.reshape(nl3), btj.reshape(nl3), be)
+
+
+@njit(cache=True)
+def live_bonds(n, bond_i, bond_j, bond_intact):
+    """The intact bonds: their ids ``live`` (ascending) and CSR lists of their positions in
+    ``live`` by particle, as i (``start``: positions start[i]..start[i+1], since bond_i is
+    sorted) and as j (``rev_start``, ``rev``). The bond kernel and the gather run over these,
+    so a broken bond costs nothing once the list is refreshed (at every neighbour rebuild);
+    a bond that breaks in between stays listed, with zero force, until then."""
+    nb = bond_i.shape[0]
+    nl = 0
+    for b in range(nb):
+        if bond_intact[b] != 0:
+            nl += 1
+    live = np.empty(nl, np.int64)
+    jl = np.empty(nl, np.int64)
+    start = np.zeros(n + 1, np.int64)
+    k = 0
+    for b in range(nb):
+        if bond_intact[b] != 0:
+            live[k] = b
+            jl[k] = bond_j[b]
+            start[bond_i[b] + 1] += 1
+            k += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    rev_start, rev = build_reverse(n, jl)
+    return live, start, rev_start, rev
+
+
+@njit(cache=True)
+def live_count(bond_intact):
+    c = 0
+    for b in range(bond_intact.shape[0]):
+        if bond_intact[b] != 0:
+            c += 1
+    return c
 
 
 @njit(cache=True, parallel=True, fastmath=BOND_FASTMATH, error_model="numpy")
 def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                  bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                  bond_fn, fs, bond_mn, mb, nrm, bond_sigma, bond_tau,
-                 bond_break_time, bond_break_mode, bf, bti, btj, be):
+                 bond_break_time, bond_break_mode, live, bf, bti, btj, be):
     """Incremental parallel bonds in the mid-step frame (``model.laws.parallel_bond``).
 
-    pos, vel, omega, fs, mb, nrm, bf, bti, btj: flat views of (n, 3) arrays.
+    pos, vel, omega, fs, mb, nrm, bf, bti, btj: flat views of (n, 3) arrays; the blocks
+    run over ``live`` (bond ids), bf, bti, btj and be are indexed by position in it.
 
     Physics: the shear force and the moments are incremented in the mid-step frame, where
     the half-step velocities live: normal m = (n_old + n) / |n_old + n|; the stored
@@ -311,18 +352,20 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     a circulatory (non-conservative) stiffness that pumps energy into the vibration of a
     spinning bonded pair (bending energy x1.8 in 0.1 s at 300 rad/s, default dt).
 
-    Block structure (for SIMD): the bonds are taken BOND_BLOCK at a time. A block copies
-    all it reads into the columns of a scratch array q (one column per intact bond),
+    Block structure (for SIMD): the listed bonds are taken BOND_BLOCK at a time. A block
+    copies all it reads into the columns of a scratch array q (one column per intact bond),
     computes column by column, and writes the results back:
-      0. the intact bonds of the block become its columns; the others get zero force
-         and keep their state (a block without any is done here),
+      0. the intact bonds of the block become its columns; the others (broken since the
+         list was made) get zero force and keep their state (a block without any is done
+         here),
       1. read: particle data of i and j (gathers) and the bonds' own state,
       2. geometry: stretch, normal, lever arms, mid normal and half rotation, spin
          angle with its cos and sin from their series,
       3. the rare spins of 0.01 rad or more: library cos and sin (scalar pass),
       4. increments, carrying, stresses, force and torques, and a flag for the bonds
          that break now,
-      5. write back: vectorised (strided stores) when the whole block is intact, a few
+      5. write back: vectorised (strided stores) when the block's bonds are intact and
+         consecutive ids (all of them while no bond is broken), a few
          arrays a loop (more strided arrays in one loop need more run-time checks than
          LLVM's vectoriser makes); scattered stores otherwise,
       6. breakage of the flagged bonds (scalar pass).
@@ -337,14 +380,15 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     hides the stride); error_model="numpy" (no zero-division checks: a degenerate bond
     gives inf/nan, which the health check catches, instead of an exception).
     """
-    nb = bond_i.shape[0]
+    nb = live.shape[0]
     nblk = (nb + BOND_BLOCK - 1) // BOND_BLOCK
     ngrp = min(nblk, BOND_GROUPS)
     # prange over fixed groups of blocks, each with its scratch allocated once (two
     # allocations per block cost 9 % of the bonded_cylinder step)
     for it in prange(ngrp):
         g = spread(it, ngrp)
-        idx = np.empty(BOND_BLOCK, np.int64)
+        idx = np.empty(BOND_BLOCK, np.int64)  # bond id of each column
+        at = np.empty(BOND_BLOCK, np.int64)   # its position in live (row of bf, bti, btj, be)
         q = np.empty((_N_ROWS, BOND_BLOCK))
         for blk in range(g * nblk // ngrp, (g + 1) * nblk // ngrp):
             b0 = blk * BOND_BLOCK
@@ -352,18 +396,21 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
             # 0. the intact bonds of the block (the others get zero force and keep their
             # state); the block's columns are those bonds
             m = 0
-            for b in range(b0, b0 + m_all):
-                be[b] = 0.0
+            for p in range(b0, b0 + m_all):
+                be[p] = 0.0
+                b = live[p]
                 if bond_intact[b] != 0:
                     idx[m] = b
+                    at[m] = p
                     m += 1
                 else:
-                    for r in range(3 * b, 3 * b + 3):
+                    for r in range(3 * p, 3 * p + 3):
                         bf[r] = 0.0
                         bti[r] = 0.0
                         btj[r] = 0.0
             if m == 0:
                 continue
+            bid0 = idx[0]  # with m == m_all and consecutive ids, column k is bond bid0 + k
             # 1. read
             for k in range(m):
                 b = np.uint64(idx[k])
@@ -527,16 +574,17 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 q[_TJY, k] = tjy
                 q[_TJZ, k] = tjz
             # 5. write back
-            if m == m_all:
-                # every bond of the block intact: column k is bond b0 + k, vectorised
+            if m == m_all and idx[m - 1] - bid0 == m - 1:
+                # every listed bond of the block intact, consecutive ids: column k is bond
+                # bid0 + k and row b0 + k, vectorised
                 for k in range(m):
-                    b = np.uint64(b0 + k)
+                    b = np.uint64(bid0 + k)
                     bond_fn[b] = q[_FN, k]
                     bond_mn[b] = q[_MN, k]
                     bond_sigma[b] = q[_SIGMA, k]
                     bond_tau[b] = q[_TAU, k]
                 for k in range(m):
-                    b3 = np.uint64(b0 + k) * _U3
+                    b3 = np.uint64(bid0 + k) * _U3
                     fs[b3] = q[_FSX, k]
                     fs[b3 + _U1] = q[_FSY, k]
                     fs[b3 + _U2] = q[_FSZ, k]
@@ -547,20 +595,21 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     nrm[b3 + _U1] = q[_NY, k]
                     nrm[b3 + _U2] = q[_NZ, k]
                 for k in range(m):
-                    b3 = np.uint64(b0 + k) * _U3
-                    bf[b3] = q[_BFX, k]
-                    bf[b3 + _U1] = q[_BFY, k]
-                    bf[b3 + _U2] = q[_BFZ, k]
-                    bti[b3] = q[_TIX, k]
-                    bti[b3 + _U1] = q[_TIY, k]
-                    bti[b3 + _U2] = q[_TIZ, k]
-                    btj[b3] = q[_TJX, k]
-                    btj[b3 + _U1] = q[_TJY, k]
-                    btj[b3 + _U2] = q[_TJZ, k]
+                    p3 = np.uint64(b0 + k) * _U3
+                    bf[p3] = q[_BFX, k]
+                    bf[p3 + _U1] = q[_BFY, k]
+                    bf[p3 + _U2] = q[_BFZ, k]
+                    bti[p3] = q[_TIX, k]
+                    bti[p3 + _U1] = q[_TIY, k]
+                    bti[p3 + _U2] = q[_TIZ, k]
+                    btj[p3] = q[_TJX, k]
+                    btj[p3 + _U1] = q[_TJY, k]
+                    btj[p3 + _U2] = q[_TJZ, k]
             else:
                 # scattered (scalar)
                 for k in range(m):
                     b = idx[k]
+                    p = at[k]
                     bond_fn[b] = q[_FN, k]
                     bond_mn[b] = q[_MN, k]
                     bond_sigma[b] = q[_SIGMA, k]
@@ -569,15 +618,16 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                         fs[3 * b + r] = q[_FSX + r, k]
                         mb[3 * b + r] = q[_MBX + r, k]
                         nrm[3 * b + r] = q[_NX + r, k]
-                        bf[3 * b + r] = q[_BFX + r, k]
-                        bti[3 * b + r] = q[_TIX + r, k]
-                        btj[3 * b + r] = q[_TJX + r, k]
+                        bf[3 * p + r] = q[_BFX + r, k]
+                        bti[3 * p + r] = q[_TIX + r, k]
+                        btj[3 * p + r] = q[_TJX + r, k]
             # 6. breakage
             for k in range(m):
                 if q[_BREAK, k] != 0.0:
                     b = idx[k]
+                    p = at[k]
                     b3 = 3 * b
-                    be[b] = bond_energy(bond_fn[b], fs[b3], fs[b3 + 1], fs[b3 + 2], bond_mn[b],
+                    be[p] = bond_energy(bond_fn[b], fs[b3], fs[b3 + 1], fs[b3 + 2], bond_mn[b],
                                         mb[b3], mb[b3 + 1], mb[b3 + 2], bond_rb[b], bond_kn[b],
                                         bond_ks[b])
                     bond_intact[b] = 0
@@ -590,9 +640,9 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     for r in range(3):
                         fs[b3 + r] = 0.0
                         mb[b3 + r] = 0.0
-                        bf[b3 + r] = 0.0
-                        bti[b3 + r] = 0.0
-                        btj[b3 + r] = 0.0
+                        bf[3 * p + r] = 0.0
+                        bti[3 * p + r] = 0.0
+                        btj[3 * p + r] = 0.0
 
 
 # Wall culling. At every neighbour-list rebuild each particle gets a bit mask of the walls
@@ -711,7 +761,8 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_f_ch, wall_t_ch, energy_ch, kick, near, static,
                 rec, ponset, pair_i, pair_j, ev_n, ev_int, ev_f, step_no):
     """Sum the pair, bond and wall forces per particle (fixed chunks, no write conflicts),
-    add gravity, external forces and damping, and kick. With ``rec``, every impact (a
+    add gravity, external forces and damping, and kick. Bond rows come from ``live_bonds``
+    (bond_start, bond_rev_start / bond_rev: positions in its list, rows of bf, bti, btj, be). With ``rec``, every impact (a
     contact that starts with the surfaces approaching, see pair_forces; wall_hist[i, w, 3]
     is 1 while i touches wall w) is logged in its chunk's rows of ev_int (step_no,
     particle, partner: j, or -1 - wall) and ev_f (approach speed m/s, specific impact
@@ -975,7 +1026,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               pair_start, pair_j, pair_i, pair_hist, rev_start, rev_pair,
               bond_i, bond_j, bond_intact, bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
               bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
-              bond_break_time, bond_break_mode, bond_start, bond_rev_start, bond_rev,
+              bond_break_time, bond_break_mode,
               wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
               tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
               wall_force, wall_torque, wall_impulse, wall_angular_impulse,
@@ -996,10 +1047,13 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
     pe = np.zeros((npair, 3))
     ponset = np.zeros(npair if rec else 0)
     ev_cap = ev_int.shape[1]
-    bf = np.zeros((nb, 3))
-    bti = np.zeros((nb, 3))
-    btj = np.zeros((nb, 3))
-    be = np.zeros(nb)
+    # the intact bonds, refreshed at every rebuild (see live_bonds)
+    live, bond_start, bond_rev_start, bond_rev = live_bonds(n, bond_i, bond_j, bond_intact)
+    nl = live.shape[0]
+    bf = np.zeros((nl, 3))
+    bti = np.zeros((nl, 3))
+    btj = np.zeros((nl, 3))
+    be = np.zeros(nl)
     wall_f_ch = np.zeros((N_CHUNKS, nw, 3))
     wall_t_ch = np.zeros((N_CHUNKS, nw, 3))
     energy_ch = np.zeros((N_CHUNKS, N_ENERGY))
@@ -1029,6 +1083,14 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             wall_reach(pos, radius, active, skin if cull_walls else -1.0, wall_type, wall_origin,
                        wall_R, wall_param, grid_lo, grid_cell, grid_dims, grid_off, cell_start,
                        wall_near, wall_ref)
+            if nl > 0 and nl != live_count(bond_intact):
+                live, bond_start, bond_rev_start, bond_rev = live_bonds(n, bond_i, bond_j,
+                                                                        bond_intact)
+                nl = live.shape[0]
+                bf = np.zeros((nl, 3))
+                bti = np.zeros((nl, 3))
+                btj = np.zeros((nl, 3))
+                be = np.zeros(nl)
         walls_static(wall_origin, wall_R, wall_ref, static)
         pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                     pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
@@ -1036,7 +1098,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
         bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                     bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
-                    bond_break_time, bond_break_mode, bf, bti, btj, be)
+                    bond_break_time, bond_break_mode, live, bf, bti, btj, be)
         gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, torque,
                     pair_start, rev_start, rev_pair, pf, pti, ptj, pe,
                     bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,

@@ -89,10 +89,14 @@ def _bin_particles(pos, active, lo, cell, dims):
 
 @njit(cache=True)
 def _scan_neighbours(i, pos, radius, skin, lo, cell, dims, cell_start, order, out, write):
-    """Count (write=False) or store (write=True) the partners j > i of particle i."""
+    """Count (write=False) or store (write=True) the partners j > i of particle i. The
+    particles are binned in cell order (x fastest), so the three cells x-1..x+1 of each of
+    the nine rows around i are one run of ``order``: 9 lookups instead of 27."""
     cx = min(dims[0] - 1, int((pos[i, 0] - lo[0]) / cell))
     cy = min(dims[1] - 1, int((pos[i, 1] - lo[1]) / cell))
     cz = min(dims[2] - 1, int((pos[i, 2] - lo[2]) / cell))
+    x0 = max(cx - 1, 0)
+    x1 = min(cx + 1, dims[0] - 1)
     m = 0
     for dz in range(-1, 2):
         z = cz + dz
@@ -102,23 +106,19 @@ def _scan_neighbours(i, pos, radius, skin, lo, cell, dims, cell_start, order, ou
             y = cy + dy
             if y < 0 or y >= dims[1]:
                 continue
-            for dx in range(-1, 2):
-                x = cx + dx
-                if x < 0 or x >= dims[0]:
+            row = (z * dims[1] + y) * dims[0]
+            for s in range(cell_start[row + x0], cell_start[row + x1 + 1]):
+                j = order[s]
+                if j <= i:
                     continue
-                c = (z * dims[1] + y) * dims[0] + x
-                for s in range(cell_start[c], cell_start[c + 1]):
-                    j = order[s]
-                    if j <= i:
-                        continue
-                    ddx = pos[j, 0] - pos[i, 0]
-                    ddy = pos[j, 1] - pos[i, 1]
-                    ddz = pos[j, 2] - pos[i, 2]
-                    cut = radius[i] + radius[j] + skin
-                    if ddx * ddx + ddy * ddy + ddz * ddz < cut * cut:
-                        if write and m < out.shape[0]:
-                            out[m] = j
-                        m += 1
+                ddx = pos[j, 0] - pos[i, 0]
+                ddy = pos[j, 1] - pos[i, 1]
+                ddz = pos[j, 2] - pos[i, 2]
+                cut = radius[i] + radius[j] + skin
+                if ddx * ddx + ddy * ddy + ddz * ddz < cut * cut:
+                    if write and m < out.shape[0]:
+                        out[m] = j
+                    m += 1
     return m
 
 

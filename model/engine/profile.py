@@ -47,8 +47,9 @@ def _profile(sim, nsteps):
     nb = sim.n_bonds
     npair = sim.pair_j.shape[0]
     pf, pti, ptj, pe = (np.zeros((npair, 3)) for _ in range(4))
-    bf, bti, btj = (np.zeros((nb, 3)) for _ in range(3))
-    be = np.zeros(nb)
+    live, bstart, brev_start, brev = core.live_bonds(n, sim.bond_i, sim.bond_j, sim.bond_intact)
+    bf, bti, btj = (np.zeros((live.shape[0], 3)) for _ in range(3))
+    be = np.zeros(live.shape[0])
     wf = np.zeros((core.N_CHUNKS, nw, 3))
     wt = np.zeros((core.N_CHUNKS, nw, 3))
     ech = np.zeros((core.N_CHUNKS, core.N_ENERGY))
@@ -81,6 +82,11 @@ def _profile(sim, nsteps):
                             sim.wall_origin, sim.wall_R, sim.wall_param, sim._grid_lo,
                             sim._grid_cell, sim._grid_dims, sim._grid_off, sim._cell_start,
                             sim.wall_near, sim.wall_ref)
+            if live.shape[0] != core.live_count(sim.bond_intact):
+                live, bstart, brev_start, brev = core.live_bonds(n, sim.bond_i, sim.bond_j,
+                                                                 sim.bond_intact)
+                bf, bti, btj = (np.zeros((live.shape[0], 3)) for _ in range(3))
+                be = np.zeros(live.shape[0])
             t3b = clock()
             acc["neighbour_rebuild"] += t3b - t3
             t3 = t3b
@@ -95,13 +101,13 @@ def _profile(sim, nsteps):
                          sim.bond_j, sim.bond_intact, sim.bond_rb, sim.bond_kn, sim.bond_ks,
                          sim.bond_sc, sim.bond_tc, sim.bond_fn, sim.bond_fs, sim.bond_mn,
                          sim.bond_mb, sim.bond_nrm, sim.bond_sigma, sim.bond_tau,
-                         sim.bond_break_time, sim.bond_break_mode, bf, bti, btj, be)
+                         sim.bond_break_time, sim.bond_break_mode, live, bf, bti, btj, be)
         t5 = clock()
         acc["bonds"] += t5 - t4
         core.gather_kick(dt, sim.pos, sim.vel, sim.omega, sim.radius, sim.mass, sim.inertia,
                          sim.mat, sim.active, sim.force, sim.torque, sim.pair_start,
-                         sim.rev_start, sim.rev_pair, pf, pti, ptj, pe, sim._bond_start,
-                         sim._bond_rev_start, sim._bond_rev, bf, bti, btj, be, sim.wall_type,
+                         sim.rev_start, sim.rev_pair, pf, pti, ptj, pe, bstart,
+                         brev_start, brev, bf, bti, btj, be, sim.wall_type,
                          sim.wall_mat, sim.wall_origin, sim.wall_R, sim.wall_vel, sim.wall_omega,
                          sim.wall_param, sim._tri, sim._grid_lo, sim._grid_cell, sim._grid_dims,
                          sim._grid_off, sim._cell_start, sim._cell_tris, sim.wall_hist, E, G, C,

@@ -501,8 +501,6 @@ class Simulation:
         n = self.n_particles
         self.skin = self.skin_ratio * self.radius[self.active.astype(bool)].max() \
             if self.active.any() else 1e-3
-        self._bond_start = np.searchsorted(self.bond_i, np.arange(n + 1)).astype(np.int64)
-        self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
         if not hasattr(self, "pair_j") or getattr(self, "_pairs_n", -1) != n:
             self._rebuild_pairs(keep_history=False)
         self._update_wall_reach()
@@ -547,8 +545,7 @@ class Simulation:
                 self.bond_i, self.bond_j, self.bond_intact, self.bond_rb, self.bond_kn,
                 self.bond_ks, self.bond_sc, self.bond_tc, self.bond_fn, self.bond_fs,
                 self.bond_mn, self.bond_mb, self.bond_nrm, self.bond_sigma, self.bond_tau,
-                self.bond_break_time, self.bond_break_mode, self._bond_start,
-                self._bond_rev_start, self._bond_rev,
+                self.bond_break_time, self.bond_break_mode,
                 self.wall_type, self.wall_mat, self.wall_origin, self.wall_R, self.wall_vel,
                 self.wall_omega, self.wall_param, self._tri, self._grid_lo, self._grid_cell,
                 self._grid_dims, self._grid_off, self._cell_start, self._cell_tris,
@@ -560,11 +557,13 @@ class Simulation:
         E, G, C, MU, MUR = self.material_tables
         n = self.n_particles
         npair = self.pair_j.shape[0]
-        nb = self.n_bonds
         nw = len(self.walls)
         pf, pti, ptj, pe = (np.zeros((npair, 3)) for _ in range(4))
-        bf, bti, btj = (np.zeros((nb, 3)) for _ in range(3))
-        be = np.zeros(nb)
+        live, bstart, brev_start, brev = core.live_bonds(n, self.bond_i, self.bond_j,
+                                                          self.bond_intact)
+        nl = live.shape[0]
+        bf, bti, btj = (np.zeros((nl, 3)) for _ in range(3))
+        be = np.zeros(nl)
         hist = self.pair_hist.copy()
         core.pair_forces(0.0, self.pos, self.vel, self.omega, self.force, self.torque,
                          self.radius, self.mass,
@@ -577,7 +576,7 @@ class Simulation:
                          self.bond_i, self.bond_j, bstate[0], self.bond_rb, self.bond_kn,
                          self.bond_ks, self.bond_sc, self.bond_tc, bstate[1], bstate[2],
                          bstate[3], bstate[4], bstate[5], self.bond_sigma, self.bond_tau,
-                         bstate[6], bstate[7], bf, bti, btj, be)
+                         bstate[6], bstate[7], live, bf, bti, btj, be)
         wf = np.zeros((core.N_CHUNKS, nw, 3))
         wt = np.zeros((core.N_CHUNKS, nw, 3))
         ech = np.zeros((core.N_CHUNKS, core.N_ENERGY))
@@ -585,7 +584,7 @@ class Simulation:
         core.gather_kick(0.0, self.pos, self.vel, self.omega, self.radius, self.mass,
                          self.inertia, self.mat, self.active, self.force, self.torque,
                          self.pair_start, self.rev_start, self.rev_pair, pf, pti, ptj, pe,
-                         self._bond_start, self._bond_rev_start, self._bond_rev, bf, bti, btj, be,
+                         bstart, brev_start, brev, bf, bti, btj, be,
                          self.wall_type, self.wall_mat, self.wall_origin, self.wall_R,
                          self.wall_vel, self.wall_omega, self.wall_param, self._tri,
                          self._grid_lo, self._grid_cell, self._grid_dims, self._grid_off,
@@ -910,8 +909,6 @@ class Simulation:
         self.skin = self.skin_ratio * self.radius[self.active.astype(bool)].max()
         if getattr(self, "wall_near", None) is None:
             self._update_wall_reach()
-        self._bond_start = np.searchsorted(self.bond_i, np.arange(n + 1)).astype(np.int64)
-        self._bond_rev_start, self._bond_rev = build_reverse(n, self.bond_j.astype(np.int32))
         self._upgrade_history()
         self._prepared = True
 
