@@ -68,13 +68,45 @@ def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
+@njit(cache=True, inline="always")
+def _kick_drift_one(i, dt, pos, vel, omega, quat, force, torque, mass, inertia, x_ref):
+    """Half kick and drift of particle i (rotation by quaternion); returns its squared
+    displacement since the last neighbour-list build. The orientations (quat) feed no force
+    law: they are for output, so the small-angle series there (equal to sin/cos to
+    round-off) leaves every trajectory bit for bit."""
+    im = 0.5 * dt / mass[i]
+    ii = 0.5 * dt / inertia[i]
+    for k in range(3):
+        vel[i, k] += im * force[i, k]
+        omega[i, k] += ii * torque[i, k]
+        pos[i, k] += dt * vel[i, k]
+    wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
+    w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if w > 0.0:
+        half = 0.5 * w * dt
+        if half < 1e-2:  # series to round-off (next terms ~ half^8 / 8!: < 1e-20)
+            h2 = half * half
+            c0 = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)))
+            s = 0.5 * dt * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0))))
+        else:
+            c0 = math.cos(half)
+            s = math.sin(half) / w
+        a0, a1, a2, a3 = c0, s * wx, s * wy, s * wz
+        q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
+        quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2
+        quat[i, 2] = a0 * q2 - a1 * q3 + a2 * q0 + a3 * q1
+        quat[i, 3] = a0 * q3 + a1 * q2 - a2 * q1 + a3 * q0
+    return ((pos[i, 0] - x_ref[i, 0]) ** 2 + (pos[i, 1] - x_ref[i, 1]) ** 2
+            + (pos[i, 2] - x_ref[i, 2]) ** 2)
+
+
 @njit(cache=True, parallel=True)
 def kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, inertia, active,
                             x_ref):
-    """Half kick and drift (rotations by quaternion), and the largest squared displacement
-    since the last neighbour-list build, in one parallel region over the fixed chunks.
-    The orientations (quat) feed no force law: they are for output, so the small-angle
-    series there (equal to sin/cos to round-off) leaves every trajectory bit for bit."""
+    """Half kick and drift of every active particle, and the largest squared displacement
+    since the last neighbour-list build, in one parallel region over the fixed chunks (the
+    first step of a ``run_steps`` call; later steps do this in the gather, see there)."""
     n = pos.shape[0]
     out = np.zeros(N_CHUNKS)
     for it in prange(N_CHUNKS):
@@ -85,35 +117,24 @@ def kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, iner
         for i in range(a, b):
             if active[i] == 0:
                 continue
-            im = 0.5 * dt / mass[i]
-            ii = 0.5 * dt / inertia[i]
-            for k in range(3):
-                vel[i, k] += im * force[i, k]
-                omega[i, k] += ii * torque[i, k]
-                pos[i, k] += dt * vel[i, k]
-            wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
-            w = math.sqrt(wx * wx + wy * wy + wz * wz)
-            if w > 0.0:
-                half = 0.5 * w * dt
-                if half < 1e-2:  # series to round-off (next terms ~ half^8 / 8!: < 1e-20)
-                    h2 = half * half
-                    c0 = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)))
-                    s = 0.5 * dt * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0))))
-                else:
-                    c0 = math.cos(half)
-                    s = math.sin(half) / w
-                a0, a1, a2, a3 = c0, s * wx, s * wy, s * wz
-                q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-                quat[i, 0] = a0 * q0 - a1 * q1 - a2 * q2 - a3 * q3
-                quat[i, 1] = a0 * q1 + a1 * q0 + a2 * q3 - a3 * q2
-                quat[i, 2] = a0 * q2 - a1 * q3 + a2 * q0 + a3 * q1
-                quat[i, 3] = a0 * q3 + a1 * q2 - a2 * q1 + a3 * q0
-            d = ((pos[i, 0] - x_ref[i, 0]) ** 2 + (pos[i, 1] - x_ref[i, 1]) ** 2
-                 + (pos[i, 2] - x_ref[i, 2]) ** 2)
+            d = _kick_drift_one(i, dt, pos, vel, omega, quat, force, torque, mass, inertia,
+                                x_ref)
             if d > m:
                 m = d
         out[c] = m
     return out.max()
+
+
+@njit(cache=True, inline="always")
+def _health_one(i, vel, omega, mass, inertia, pos, radius, dt):
+    """Particle i's kinetic energy (J), whether it and its position are finite, and its
+    squared step displacement over its radius."""
+    e = 0.5 * mass[i] * (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) \
+        + 0.5 * inertia[i] * (omega[i, 0] ** 2 + omega[i, 1] ** 2 + omega[i, 2] ** 2)
+    ok = math.isfinite(e) and math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) \
+        and math.isfinite(pos[i, 2])
+    q = (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) * (dt / radius[i]) ** 2
+    return e, ok, q
 
 
 @njit(cache=True)
@@ -759,7 +780,8 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
                 Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
                 wall_f_ch, wall_t_ch, energy_ch, kick, near, static,
-                rec, ponset, pair_i, pair_j, ev_n, ev_int, ev_f, step_no):
+                rec, ponset, pair_i, pair_j, ev_n, ev_int, ev_f, step_no,
+                check, health_ch, drift, quat, x_ref, d2_ch):
     """Sum the pair, bond and wall forces per particle (fixed chunks, no write conflicts),
     add gravity, external forces and damping, and kick. Bond rows come from ``live_bonds``
     (bond_start, bond_rev_start / bond_rev: positions in its list, rows of bf, bti, btj, be). With ``rec``, every impact (a
@@ -768,7 +790,16 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
     particle, partner: j, or -1 - wall) and ev_f (approach speed m/s, specific impact
     energy J/kg: 0.5 u^2 with u the particle's approach speed in the pair's centre of mass
     frame, m_j / (m_i + m_j) of the approach speed, all of it against a wall); ev_n counts
-    them per chunk (past the buffer's end: counted, not written)."""
+    them per chunk (past the buffer's end: counted, not written).
+
+    Two jobs of the next kernels are done here, particle by particle, to save their
+    parallel regions (each costs ~8 us of fork and join on 2 threads, about the work of one
+    at ~1,000 particles): with ``check``, the health check of the end-of-step state
+    (health_ch[c] = kinetic energy, 1 if anything is not finite, largest squared step
+    displacement over radius, as ``kinetic_check``); with ``drift`` (and ``kick``), the next
+    step's half kick and drift (``_kick_drift_one``, d2_ch[c] = the chunk's largest squared
+    displacement since the last build). Each particle's arithmetic is that of the separate
+    kernels, so trajectories are bit for bit the same."""
     n = pos.shape[0]
     nw = wall_type.shape[0]
     ev_cap = ev_int.shape[1]
@@ -784,6 +815,10 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 wall_t_ch[c, w, k] = 0.0
         for k in range(N_ENERGY):
             energy_ch[c, k] = 0.0
+        ke_c = 0.0
+        bad_c = 0.0
+        fast_c = 0.0
+        d2_c = 0.0
         for i in range(a, b):
             if active[i] == 0:
                 continue
@@ -990,6 +1025,31 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                 omega[i, 0] += ii * tx
                 omega[i, 1] += ii * ty
                 omega[i, 2] += ii * tz
+            if check:
+                e, ok, qf = _health_one(i, vel, omega, mass, inertia, pos, radius, dt)
+                if not ok:
+                    bad_c = 1.0
+                ke_c += e
+                if qf > fast_c:
+                    fast_c = qf
+            if drift:
+                d = _kick_drift_one(i, dt, pos, vel, omega, quat, force, torque, mass,
+                                    inertia, x_ref)
+                if d > d2_c:
+                    d2_c = d
+        if check:
+            health_ch[c, 0] = ke_c
+            health_ch[c, 1] = bad_c
+            health_ch[c, 2] = fast_c
+        if drift:
+            d2_ch[c] = d2_c
+
+
+def no_fused_jobs():
+    """gather_kick's last six arguments for a call that does neither the health check nor
+    the next kick and drift (check, health_ch, drift, quat, x_ref, d2_ch)."""
+    return (False, np.zeros((N_CHUNKS, 3)), False, np.zeros((0, 4)), np.zeros((0, 3)),
+            np.zeros(N_CHUNKS))
 
 
 @njit(cache=True, parallel=True)
@@ -1007,13 +1067,10 @@ def kinetic_check(vel, omega, mass, inertia, active, pos, radius, dt):
         for i in range(a, b):
             if active[i] == 0:
                 continue
-            e = 0.5 * mass[i] * (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) \
-                + 0.5 * inertia[i] * (omega[i, 0] ** 2 + omega[i, 1] ** 2 + omega[i, 2] ** 2)
-            if not (math.isfinite(e) and math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
-                    and math.isfinite(pos[i, 2])):
+            e, ok, q = _health_one(i, vel, omega, mass, inertia, pos, radius, dt)
+            if not ok:
                 bad[c] = 1.0
             s += e
-            q = (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2) * (dt / radius[i]) ** 2
             if q > fast[c]:
                 fast[c] = q
         ke[c] = s
@@ -1062,9 +1119,15 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
     done = 0
     half_skin_sq = (0.5 * skin) ** 2
     static = np.zeros(nw, np.uint8)
+    health_ch = np.zeros((N_CHUNKS, 3))
+    d2_ch = np.zeros(N_CHUNKS)
+    drifted = False  # the previous step's gather did this step's kick and drift
     for step in range(nsteps):
-        d2 = kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass, inertia,
-                                     active, x_ref)
+        if drifted:
+            d2 = d2_ch.max()
+        else:
+            d2 = kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass,
+                                         inertia, active, x_ref)
         move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega)
         time += dt
         if d2 > half_skin_sq:
@@ -1092,6 +1155,13 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                 btj = np.zeros((nl, 3))
                 be = np.zeros(nl)
         walls_static(wall_origin, wall_R, wall_ref, static)
+        # health check every check_every steps and at the end of every call: a chunk
+        # shorter than check_every (or its tail) was never checked, so a blown-up state
+        # could pass as the next chunk's "last good" snapshot
+        check = check_every > 0 and ((step + 1) % check_every == 0 or step + 1 == nsteps)
+        # the next step's kick and drift in this gather, except after the last step and
+        # with the impact log (which may end the call after any step)
+        drifted = step + 1 < nsteps and not rec
         pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
                     pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                     Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track, rec, ponset)
@@ -1106,7 +1176,8 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                     tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris,
                     wall_hist, Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force,
                     local_damping, track, wall_f_ch, wall_t_ch, energy_ch, True, wall_near, static,
-                    rec, ponset, pair_i, pair_j, ev_n, ev_int, ev_f, step0 + step + 1)
+                    rec, ponset, pair_i, pair_j, ev_n, ev_int, ev_f, step0 + step + 1,
+                    check, health_ch, drifted, quat, x_ref, d2_ch)
         for w in range(nw):
             for k in range(3):
                 sf = 0.0
@@ -1130,12 +1201,14 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             for c in range(N_CHUNKS):
                 if ev_n[c] > ev_cap - ev_room:
                     full = True
-        # health check every check_every steps and at the end of every call: a chunk
-        # shorter than check_every (or its tail) was never checked, so a blown-up state
-        # could pass as the next chunk's "last good" snapshot
-        if check_every > 0 and ((step + 1) % check_every == 0 or step + 1 == nsteps or full):
-            ke, finite, step_over_r = kinetic_check(vel, omega, mass, inertia, active, pos,
-                                                    radius, dt)
+        if check or (full and check_every > 0):
+            if check:
+                ke = health_ch[:, 0].sum()
+                finite = health_ch[:, 1].sum() == 0.0
+                step_over_r = math.sqrt(health_ch[:, 2].max())
+            else:
+                ke, finite, step_over_r = kinetic_check(vel, omega, mass, inertia, active, pos,
+                                                        radius, dt)
             if not finite:
                 status = STATUS_NONFINITE
                 break

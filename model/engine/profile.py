@@ -113,7 +113,8 @@ def _profile(sim, nsteps):
                          sim._grid_off, sim._cell_start, sim._cell_tris, sim.wall_hist, E, G, C,
                          MU, MUR, sim.gravity, sim.external_force, sim.local_damping,
                          sim.track_energy, wf, wt, ech, True, sim.wall_near, static,
-                         False, np.zeros(0), sim.pair_i, sim.pair_j, *_no_impact_log(), 0)
+                         False, np.zeros(0), sim.pair_i, sim.pair_j, *_no_impact_log(), 0,
+                         *core.no_fused_jobs())
         t6 = clock()
         acc["gather_walls_kick"] += t6 - t5
         f = wf.sum(axis=0)

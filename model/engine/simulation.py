@@ -591,7 +591,8 @@ class Simulation:
                          self._cell_start, self._cell_tris, whist, E, G, C, MU, MUR,
                          self.gravity, self.external_force, self.local_damping, False, wf, wt,
                          ech, False, np.full(n, -1, np.int64), np.zeros(nw, np.uint8),
-                         False, np.zeros(0), self.pair_i, self.pair_j, *_no_impact_log(), 0)
+                         False, np.zeros(0), self.pair_i, self.pair_j, *_no_impact_log(), 0,
+                         *core.no_fused_jobs())
         self._wall_force[:] = wf.sum(axis=0)
         self._wall_torque[:] = wt.sum(axis=0)
 
