@@ -679,12 +679,15 @@ MAX_CULLED_WALLS = 62
 
 @njit(cache=True, parallel=True)
 def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall_param,
-               grid_lo, grid_cell, grid_dims, grid_off, cell_start, near, wall_ref):
+               grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_near, near, wall_ref):
     """near[i]: bit w set where particle i may touch wall w before the next neighbour-list
     rebuild (it moves less than half the skin until then; margin = the skin): planes and
     cylinders by distance, meshes where a cell of the wall's grid within the margin of i
     lists a triangle (the contact search looks only at the cell of i's centre, so a
-    particle whose cells are all empty finds no contact there). -1: every wall."""
+    particle whose cells are all empty finds no contact there). -1: every wall. Where the
+    margin is at most the grid's cell (always: the cell is >= 2 radii, the skin <= 2 radii),
+    one look-up: cell_near[c] = 1 where c or a neighbour cell lists a triangle, which covers
+    every cell within the margin (a superset, so only ever fewer walls skipped)."""
     n = pos.shape[0]
     nw = wall_type.shape[0]
     for w in range(nw):
@@ -718,8 +721,12 @@ def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall
                     rc = wall_param[w, 0]
                     hit = abs(bz) <= wall_param[w, 1] + rr and rho > rc - rr and rho < rc + rr
                 elif t == 2:
-                    hit = _mesh_cells_listed(w, bx, by, bz, margin, grid_lo, grid_cell,
-                                             grid_dims, grid_off, cell_start)
+                    if margin <= grid_cell[w]:
+                        hit = _mesh_cell_near(w, bx, by, bz, grid_lo, grid_cell, grid_dims,
+                                              grid_off, cell_near)
+                    else:
+                        hit = _mesh_cells_listed(w, bx, by, bz, margin, grid_lo, grid_cell,
+                                                 grid_dims, grid_off, cell_start)
                 if hit:
                     bits |= np.int64(1) << np.int64(w)
             near[i] = bits
@@ -744,6 +751,47 @@ def _mesh_cells_listed(w, bx, by, bz, margin, grid_lo, grid_cell, grid_dims, gri
                 if cell_start[c + 1] > cell_start[c]:
                     return True
     return False
+
+
+@njit(cache=True, inline="always")
+def _mesh_cell_near(w, bx, by, bz, grid_lo, grid_cell, grid_dims, grid_off, cell_near):
+    """cell_near of the cell of (bx, by, bz) (body frame), clamped into mesh wall w's grid;
+    False where the point is more than one cell outside it."""
+    h = grid_cell[w]
+    fx = (bx - grid_lo[w, 0]) / h
+    fy = (by - grid_lo[w, 1]) / h
+    fz = (bz - grid_lo[w, 2]) / h
+    nx, ny, nz = grid_dims[w, 0], grid_dims[w, 1], grid_dims[w, 2]
+    if not (fx >= -1.0 and fx < nx + 1.0 and fy >= -1.0 and fy < ny + 1.0
+            and fz >= -1.0 and fz < nz + 1.0):
+        return False
+    x = min(max(int(math.floor(fx)), 0), nx - 1)
+    y = min(max(int(math.floor(fy)), 0), ny - 1)
+    z = min(max(int(math.floor(fz)), 0), nz - 1)
+    return cell_near[grid_off[w] + (z * ny + y) * nx + x] != 0
+
+
+@njit(cache=True)
+def mesh_cell_near(cell_start, grid_dims, grid_off, is_mesh):
+    """Per cell of every mesh grid (indexed as cell_start): 1 where the cell or one of its
+    26 neighbours lists a triangle (see wall_reach)."""
+    near = np.zeros(cell_start.shape[0], np.uint8)
+    for w in range(grid_dims.shape[0]):
+        if is_mesh[w] == 0:
+            continue
+        nx, ny, nz = grid_dims[w, 0], grid_dims[w, 1], grid_dims[w, 2]
+        o = grid_off[w]
+        for z in range(nz):
+            for y in range(ny):
+                for x in range(nx):
+                    c = o + (z * ny + y) * nx + x
+                    if cell_start[c + 1] == cell_start[c]:
+                        continue
+                    for zz in range(max(z - 1, 0), min(z + 2, nz)):
+                        for yy in range(max(y - 1, 0), min(y + 2, ny)):
+                            for xx in range(max(x - 1, 0), min(x + 2, nx)):
+                                near[o + (zz * ny + yy) * nx + xx] = 1
+    return near
 
 
 @njit(cache=True)
@@ -1085,8 +1133,8 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
               bond_break_time, bond_break_mode,
               wall_type, wall_mat, wall_origin, wall_R, wall_vel, wall_omega, wall_param,
-              tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, wall_hist,
-              wall_force, wall_torque, wall_impulse, wall_angular_impulse,
+              tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, cell_near,
+              wall_hist, wall_force, wall_torque, wall_impulse, wall_angular_impulse,
               Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
               energy, wall_near, wall_ref, cull_walls, rec, ev_n, ev_int, ev_f, ev_room, step0):
     """Advance nsteps. Returns (status, steps_done, rebuilds, pair arrays...).
@@ -1145,7 +1193,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             rebuilds += 1
             wall_reach(pos, radius, active, skin if cull_walls else -1.0, wall_type, wall_origin,
                        wall_R, wall_param, grid_lo, grid_cell, grid_dims, grid_off, cell_start,
-                       wall_near, wall_ref)
+                       cell_near, wall_near, wall_ref)
             if nl > 0 and nl != live_count(bond_intact):
                 live, bond_start, bond_rev_start, bond_rev = live_bonds(n, bond_i, bond_j,
                                                                         bond_intact)

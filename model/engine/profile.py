@@ -80,7 +80,7 @@ def _profile(sim, nsteps):
             core.wall_reach(sim.pos, sim.radius, sim.active,
                             sim.skin if getattr(sim, "cull_walls", True) else -1.0, sim.wall_type,
                             sim.wall_origin, sim.wall_R, sim.wall_param, sim._grid_lo,
-                            sim._grid_cell, sim._grid_dims, sim._grid_off, sim._cell_start,
+                            sim._grid_cell, sim._grid_dims, sim._grid_off, sim._cell_start, sim._cell_near,
                             sim.wall_near, sim.wall_ref)
             if live.shape[0] != core.live_count(sim.bond_intact):
                 live, bstart, brev_start, brev = core.live_bonds(n, sim.bond_i, sim.bond_j,

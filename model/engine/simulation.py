@@ -450,6 +450,9 @@ class Simulation:
         self._grid_off = np.array(off, np.int64)
         self._cell_start = np.concatenate(starts) if starts else np.zeros(1, np.int64)
         self._cell_tris = np.concatenate(lists) if lists else np.zeros(0, np.int64)
+        is_mesh = np.array([w.kind == "mesh" for w in self.walls], np.uint8)
+        self._cell_near = core.mesh_cell_near(self._cell_start, self._grid_dims,
+                                              self._grid_off, is_mesh)
 
     # ------------------------------------------------------------------ time step
     def stable_time_step(self, impact_speed_m_s=1.0, bond_fraction=None):
@@ -534,7 +537,7 @@ class Simulation:
         core.wall_reach(self.pos, self.radius, self.active,
                         self.skin if getattr(self, "cull_walls", True) else -1.0, self.wall_type,
                         self.wall_origin, self.wall_R, self.wall_param, self._grid_lo,
-                        self._grid_cell, self._grid_dims, self._grid_off, self._cell_start,
+                        self._grid_cell, self._grid_dims, self._grid_off, self._cell_start, self._cell_near,
                         self.wall_near, self.wall_ref)
 
     def _args(self):
@@ -549,8 +552,8 @@ class Simulation:
                 self.wall_type, self.wall_mat, self.wall_origin, self.wall_R, self.wall_vel,
                 self.wall_omega, self.wall_param, self._tri, self._grid_lo, self._grid_cell,
                 self._grid_dims, self._grid_off, self._cell_start, self._cell_tris,
-                self.wall_hist, self._wall_force, self._wall_torque, self._wall_impulse,
-                self._wall_angular_impulse)
+                self._cell_near, self.wall_hist, self._wall_force, self._wall_torque,
+                self._wall_impulse, self._wall_angular_impulse)
 
     def _compute_forces(self):
         """Forces at the current state without advancing history (dt = 0 in the laws)."""

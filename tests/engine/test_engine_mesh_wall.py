@@ -165,6 +165,40 @@ def test_mesh_cells_list_every_triangle_a_sphere_in_them_can_touch():
     assert len(sim._cell_tris) < 0.9 * aabb
 
 
+
+def test_near_cell_flags_cover_every_cell_within_the_skin():
+    """Wall culling at a rebuild asks whether any grid cell within the skin of a particle
+    lists a triangle; the one-look-up answer (``mesh_cell_near``: the cell or a neighbour
+    lists one, valid for a skin up to one cell) must say yes wherever the box scan does,
+    for points inside and up to two cells outside the grid, and must say no somewhere (it
+    is not all ones)."""
+    from model.engine import core
+    from model.geometry import box
+    rng = np.random.default_rng(3)
+    m = box((-6e-3, -4e-3, -3e-3), (6e-3, 4e-3, 3e-3))
+    sim = Simulation(make_materials())
+    sim.add_particles(np.zeros((1, 3)), R, "root")
+    sim.add_mesh("body", m, "steel")
+    sim._build_mesh_grids()
+    lo, h, d = sim._grid_lo, sim._grid_cell, sim._grid_dims
+    near_core = numba_function(core._mesh_cell_near)
+    listed_core = numba_function(core._mesh_cells_listed)
+    yes = no = 0
+    for p in lo[0] - 2 * h[0] + rng.random((3000, 3)) * (d[0] + 4) * h[0]:
+        margin = h[0] * rng.random()
+        box_scan = listed_core(0, *p, margin, lo, h, d, sim._grid_off, sim._cell_start)
+        flag = near_core(0, *p, lo, h, d, sim._grid_off, sim._cell_near)
+        assert flag or not box_scan
+        yes += box_scan
+        no += not flag
+    assert yes > 300 and no > 300
+
+
+def numba_function(inlined):
+    """A callable of an inline="always" kernel helper (compiled apart, for the test)."""
+    from numba import njit
+    return njit(inlined.py_func)
+
 def test_orientation_follows_the_spin_exactly_with_small_and_large_steps():
     """A free sphere spinning about z: its quaternion after n steps is (cos(w t / 2), 0, 0,
     sin(w t / 2)) to 1e-12, with the small-angle series (w dt / 2 < 1e-2) and with
