@@ -83,6 +83,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
     steps = sim.step - s0
     n = float(np.mean(n_act))
     from model.engine.profile import KERNELS, format_profile, profile_steps
+    profile_steps(sim, 20)  # compiles the kernels called one by one (else in the averages)
     prof = profile_steps(sim, 300)
     step_us = 1e6 * wall / steps
     print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (outside run_steps: "
