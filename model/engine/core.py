@@ -1125,6 +1125,72 @@ def kinetic_check(vel, omega, mass, inertia, active, pos, radius, dt):
     return ke.sum(), bad.sum() == 0.0, math.sqrt(fast.max())
 
 
+#: capture zone parameters (``capture_free``): origin (3), in-plane unit axes e1, e2 (3 + 3),
+#: cylinder radius R (m), centre angle and half span of the arc (rad, from e1 towards e2),
+#: band ratio k, half length along e1 x e2 (m, inf: unbounded)
+CAPTURE_PARAMS = 14
+
+
+@njit(cache=True)
+def capture_free(pos, vel, omega, force, torque, radius, active, zone, live, bond_intact,
+                 bond_start, bond_rev_start, bond_rev, captured_step, step_no):
+    """Take out, at step ``step_no``, every active particle with no intact bond whose
+    surface is within k x its radius of the inside of a cylinder arc (a screen in the
+    chamber wall: R - rho - r <= k r, the angle within the span, the axial coordinate within
+    the half length): active = 0, velocities and loads zeroed (as ``Simulation.deactivate``),
+    ``captured_step[i] = step_no``. Bonds are read from the ``live_bonds`` lists (a bond
+    broken since their refresh is listed with intact = 0). Serial and position-only, so the
+    result does not depend on the thread count. Returns the number taken out."""
+    ox, oy, oz = zone[0], zone[1], zone[2]
+    R = zone[9]
+    centre = zone[10]
+    half_span = zone[11]
+    band = zone[12]
+    half_len = zone[13]
+    ax = zone[4] * zone[8] - zone[5] * zone[7]
+    ay = zone[5] * zone[6] - zone[3] * zone[8]
+    az = zone[3] * zone[7] - zone[4] * zone[6]
+    taken = 0
+    for i in range(pos.shape[0]):
+        if active[i] == 0:
+            continue
+        dx = pos[i, 0] - ox
+        dy = pos[i, 1] - oy
+        dz = pos[i, 2] - oz
+        u = dx * zone[3] + dy * zone[4] + dz * zone[5]
+        v = dx * zone[6] + dy * zone[7] + dz * zone[8]
+        rho = math.sqrt(u * u + v * v)
+        if R - rho - radius[i] > band * radius[i]:
+            continue
+        if abs(dx * ax + dy * ay + dz * az) > half_len:
+            continue
+        d = math.atan2(v, u) - centre
+        d = (d + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(d) > half_span:
+            continue
+        bonded = False
+        for q in range(bond_start[i], bond_start[i + 1]):
+            if bond_intact[live[q]] != 0:
+                bonded = True
+                break
+        if not bonded:
+            for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
+                if bond_intact[live[bond_rev[q]]] != 0:
+                    bonded = True
+                    break
+        if bonded:
+            continue
+        active[i] = 0
+        for k in range(3):
+            vel[i, k] = 0.0
+            omega[i, k] = 0.0
+            force[i, k] = 0.0
+            torque[i, k] = 0.0
+        captured_step[i] = step_no
+        taken += 1
+    return taken
+
+
 @njit(cache=True)
 def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               pos, vel, omega, quat, force, torque, radius, mass, inertia, mat, active, x_ref,
@@ -1136,13 +1202,18 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
               tri, grid_lo, grid_cell, grid_dims, grid_off, cell_start, cell_tris, cell_near,
               wall_hist, wall_force, wall_torque, wall_impulse, wall_angular_impulse,
               Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, gravity, ext_force, local_damping, track,
-              energy, wall_near, wall_ref, cull_walls, rec, ev_n, ev_int, ev_f, ev_room, step0):
+              energy, wall_near, wall_ref, cull_walls, rec, ev_n, ev_int, ev_f, ev_room, step0,
+              capture_zone, captured_step):
     """Advance nsteps. Returns (status, steps_done, rebuilds, pair arrays...).
 
     With ``rec`` the impacts are logged into ev_n / ev_int / ev_f (gather_kick; step
     numbers from step0 + 1), and the call ends early, after a whole step, once a chunk's
-    log has fewer than ev_room free rows (the caller empties it and goes on)."""
+    log has fewer than ev_room free rows (the caller empties it and goes on).
+
+    With a ``capture_zone`` (CAPTURE_PARAMS values; none: an empty array) particles free of
+    intact bonds that reach it are taken out after each step's drift (``capture_free``)."""
     n = pos.shape[0]
+    capture = capture_zone.shape[0] == CAPTURE_PARAMS
     nw = wall_type.shape[0]
     nb = bond_i.shape[0]
     npair = pair_j.shape[0]
@@ -1176,6 +1247,10 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
         else:
             d2 = kick_drift_displacement(dt, pos, vel, omega, quat, force, torque, mass,
                                          inertia, active, x_ref)
+        if capture:
+            capture_free(pos, vel, omega, force, torque, radius, active, capture_zone, live,
+                         bond_intact, bond_start, bond_rev_start, bond_rev, captured_step,
+                         step0 + step + 1)
         move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega)
         time += dt
         if d2 > half_skin_sq:

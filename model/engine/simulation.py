@@ -209,6 +209,59 @@ class Simulation:
             gone = (self.active[self.bond_i] == 0) | (self.active[self.bond_j] == 0)
             self.bond_intact[gone] = 0
 
+    # ------------------------------------------------------------------ capture zone
+    def set_capture_zone(self, origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio,
+                         half_length_m=math.inf):
+        """A screen in a cylinder wall, checked by the engine after every step's drift: an
+        active particle with no intact bond whose surface comes within ``band_ratio`` x its
+        radius of the cylinder (radius ``radius_m`` about the axis e1 x e2 through
+        ``origin``), inside the arc ``centre_rad`` +- ``half_span_rad`` (angles from e1
+        towards e2) and within ``half_length_m`` of the origin along the axis, is taken out
+        (as ``deactivate``) at that step; ``take_captured()`` lists them. A scenario with
+        a screen can then run long calls instead of checking between short ones."""
+        e1 = np.asarray(e1, float)
+        e2 = np.asarray(e2, float)
+        if e1.shape != (3,) or e2.shape != (3,) or not (np.all(np.isfinite(e1)) and np.all(np.isfinite(e2))):
+            raise ParameterError("capture zone axes e1 and e2 must be finite 3-vectors")
+        if abs(np.linalg.norm(e1) - 1) > 1e-9 or abs(np.linalg.norm(e2) - 1) > 1e-9 or abs(e1 @ e2) > 1e-9:
+            raise ParameterError("capture zone axes e1 and e2 must be orthonormal")
+        positive("radius_m", radius_m, unit="m")
+        check_range("half_span_rad", half_span_rad, 0.0, math.pi, unit="rad")
+        check_range("band_ratio", band_ratio, 0.0, 10.0)
+        if not half_length_m > 0:
+            raise ParameterError(f"half_length_m = {half_length_m} is outside the allowed range (0, inf] m")
+        self.capture_zone = np.r_[np.asarray(origin, float).reshape(3), e1, e2, radius_m,
+                                  centre_rad, half_span_rad, band_ratio, half_length_m]
+        assert self.capture_zone.shape == (core.CAPTURE_PARAMS,)
+        self._capture_arrays()
+
+    def clear_capture_zone(self):
+        self.capture_zone = np.zeros(0)
+
+    def _capture_arrays(self):
+        """The capture zone's arrays, for states of earlier versions or grown particle sets."""
+        if getattr(self, "capture_zone", None) is None:
+            self.capture_zone = np.zeros(0)
+        n = self.n_particles
+        cs = getattr(self, "captured_step", None)
+        if cs is None or cs.shape != (n,):
+            old = cs if cs is not None else np.zeros(0, np.int64)
+            self.captured_step = np.full(n, -1, np.int64)
+            self.captured_step[:min(n, old.shape[0])] = old[:n]
+            self._captured_taken = getattr(self, "_captured_taken", -1)
+
+    def take_captured(self):
+        """Indices of the particles the capture zone took out since the last call (by step,
+        then index) and their step numbers."""
+        self._capture_arrays()
+        last = getattr(self, "_captured_taken", -1)
+        idx = np.flatnonzero(self.captured_step > last)
+        steps = self.captured_step[idx]
+        order = np.lexsort((idx, steps))
+        if idx.size:
+            self._captured_taken = int(steps.max())
+        return idx[order], steps[order]
+
     # ------------------------------------------------------------------ bonds
     def _init_bonds(self):
         self.bond_i = np.zeros(0, np.int32)
@@ -604,7 +657,7 @@ class Simulation:
               "bond_fs", "bond_mn", "bond_mb", "bond_nrm", "bond_sigma", "bond_tau",
               "bond_break_time", "bond_break_mode", "wall_origin", "wall_R", "wall_vel",
               "wall_omega", "wall_hist", "wall_near", "wall_ref", "_wall_force", "_wall_torque", "_wall_impulse",
-              "_wall_angular_impulse", "energy", "external_force")
+              "_wall_angular_impulse", "energy", "external_force", "captured_step")
 
     # ------------------------------------------------------------------ impact log
     def _upgrade_history(self):
@@ -719,6 +772,7 @@ class Simulation:
         threads = self.threads or (1 if n_act < PARALLEL_MIN_PARTICLES else prev_threads)
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self._upgrade_history()
+        self._capture_arrays()
         rec = bool(getattr(self, "record_impacts", False))
         log = self._impact_buffers() if rec else _no_impact_log()
         try:
@@ -731,7 +785,8 @@ class Simulation:
                                      self.external_force, self.local_damping,
                                      self.track_energy, self.energy, self.wall_near, self.wall_ref,
                                      bool(getattr(self, "cull_walls", True)), rec, *log,
-                                     self._impact_room(), self.step)
+                                     self._impact_room(), self.step, self.capture_zone,
+                                     self.captured_step)
                 status, done, reb, t = out[:4]
                 (self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
                  self.rev_pair) = out[4:]
@@ -844,11 +899,13 @@ class Simulation:
 
     # ------------------------------------------------------------------ checkpoints
     _STATIC = ("radius", "mass", "inertia", "mat", "cluster", "bond_i", "bond_j", "bond_rb",
-               "bond_kn", "bond_ks", "bond_sc", "bond_tc", "wall_type", "wall_mat", "wall_param")
+               "bond_kn", "bond_ks", "bond_sc", "bond_tc", "wall_type", "wall_mat", "wall_param",
+               "capture_zone")
 
     def save_checkpoint(self, path):
         """Write the complete state (npz): a run resumed from it continues bit for bit."""
         self._ensure_prepared()
+        self._capture_arrays()
         arrays = {k: getattr(self, k) for k in self._STATE + self._STATIC}
         for w in self.walls:
             if w.kind == "mesh":
@@ -856,6 +913,7 @@ class Simulation:
                 arrays[f"mesh_{w.index}_faces"] = w.mesh[1]
         meta = dict(version=CHECKPOINT_VERSION, time_s=self.time_s, step=self.step,
                     rebuilds=self.rebuilds, dt=self.dt, skin_ratio=self.skin_ratio,
+                    captured_taken=int(getattr(self, "_captured_taken", -1)),
                     bond_fraction=self.bond_fraction,
                     local_damping=self.local_damping, track_energy=self.track_energy,
                     ke_limit_J=self.ke_limit_J, check_every=self.check_every,
@@ -887,8 +945,8 @@ class Simulation:
                   local_damping=meta["local_damping"], track_energy=meta["track_energy"],
                   ke_limit_J=meta["ke_limit_J"], check_every=meta["check_every"])
         for k in cls._STATE + cls._STATIC:
-            if k in ("wall_near", "wall_ref") and k not in z.files:
-                continue  # written before wall culling: computed on loading
+            if k in ("wall_near", "wall_ref", "captured_step", "capture_zone") and k not in z.files:
+                continue  # written before wall culling / capture zones: made on loading
             setattr(sim, k, np.array(z[k]))
         if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings
             sim.wall_param = np.pad(sim.wall_param, ((0, 0), (0, WALL_PARAMS - sim.wall_param.shape[1])))
@@ -898,6 +956,7 @@ class Simulation:
                 if w["kind"] == "mesh" else None
             sim.walls.append(Wall(w["name"], w["kind"], w["material"], k, mesh))
         sim.time_s, sim.step, sim.rebuilds, sim.dt = meta["time_s"], meta["step"], meta["rebuilds"], meta["dt"]
+        sim._captured_taken = int(meta.get("captured_taken", -1))
         sim.bond_fraction = meta.get("bond_fraction", BOND_FRACTION)
         sim._pairs_n = sim.n_particles
         saved = {k: getattr(sim, k).copy() for k in ("force", "torque", "_wall_force", "_wall_torque")}

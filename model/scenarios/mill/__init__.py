@@ -53,7 +53,11 @@ broken) is powder, i.e. material ground below the model's resolution, which in t
 mill would pass the screen. When any element of a powder fragment comes within
 ``screen_capture_ratio`` x r of the screen (the lower arc of the chamber wall, or the STL
 screen), the whole fragment leaves the chamber (it is deactivated) and its mass counts as
-discharged. Larger fragments stay and are hit again. Breakage rate (the study's eq. 5):
+discharged. With single elements as powder and the arc screen (the default;
+``screen_in_engine``), the engine itself takes a free element out in the step after which it
+is within the band (``Simulation.set_capture_zone``), so the mill runs long engine calls;
+otherwise the screen is checked between calls short enough that no element crosses the band
+unseen. Larger fragments stay and are hit again. Breakage rate (the study's eq. 5):
 eta = m1 / m0, m1 = powder mass (discharged + still in the chamber), m0 = the batch's mass
 (batch mode, as in the study) or the mass fed so far (rate mode); ``eta_discharged`` counts
 only the discharged powder, ``eta_fed`` divides by the mass fed so far in both modes. Bonds

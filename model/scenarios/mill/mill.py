@@ -22,6 +22,10 @@ from model.scenarios.specimen import CylinderShape, pack
 from model.validation import ParameterError, check_range
 
 
+#: most steps in one engine call when the engine takes out what reaches the screen
+LONG_CALL_STEPS = 1000
+
+
 class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
     """One mill run: build (checks, packing, walls, parked segments), then ``advance``."""
 
@@ -158,6 +162,7 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
         self.stage_times = {}
         self.wait_steps = 0
         self._fines_setup()
+        self._screen_setup()
 
     # .................................................................. stepping
     def rpm(self, t):
@@ -172,11 +177,11 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
         s = self.settings
         v_tip = max(self.parts.rotor_max_radius_m * self.rpm_max * 2 * math.pi / 60, 1.0)
         chunk = max(1, int(s.screen_capture_ratio * self.r_el / (1.5 * v_tip * self.dt)))
-        chunk = min(chunk, 1000)
+        chunk = min(chunk, LONG_CALL_STEPS)
         while sim.time_s < until_s - 0.5 * self.dt:
             # whole steps to the step nearest to until_s (at most dt/2 off; the loop's
             # condition makes it at least one)
-            k = max(1, min(chunk, int(round((until_s - sim.time_s) / self.dt))))
+            k = max(1, min(self._call_steps(chunk), int(round((until_s - sim.time_s) / self.dt))))
             t_mid = sim.time_s + 0.5 * k * self.dt
             self.omega = self.rpm(t_mid) * 2 * math.pi / 60
             sim.set_wall_motion(self.rotor_name, angular_velocity_rad_s=self.omega * self.axis)
@@ -192,6 +197,31 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
                 self._discharge()
             if bar is not None:
                 bar.update(k * self.dt)
+
+    def _call_steps(self, chunk):
+        """Steps in the next engine call: ``chunk`` (short enough that no element crosses
+        the screen's capture band between two checks) where the screen is checked between
+        calls, the rotor speed is changing (the speed is held over a call) or a segment is
+        due or waiting at the inlet; else up to LONG_CALL_STEPS, ending when the next
+        segment falls due (the engine takes out what reaches the screen at every step)."""
+        if not getattr(self, "engine_screen", False):
+            return chunk
+        t = self.sim.time_s
+        if self._rpm_input is None and len(self.knots[0]) > 1 and t < self.knots[0][-1]:
+            return chunk
+        k = LONG_CALL_STEPS
+        if self.next_seg < len(self.due):
+            if self.settings.feed_mode == "controlled":
+                rate = self.feed_rate_kg_s
+                if rate > 0:
+                    need = 0.5 * float(self.seg_mass[self.next_seg]) - self.feed_credit_kg
+                    k = min(k, max(chunk, int(need / (rate * self.dt))))
+            else:
+                wait = self.due[self.next_seg] - t
+                if wait <= 1e-12:
+                    return chunk
+                k = min(k, max(1, math.ceil(wait / self.dt - 1e-9)))
+        return k
 
     def power_loss_W(self, omega_rad_s):
         """Shaft power beyond the work on the material (the root model's effects, e.g.

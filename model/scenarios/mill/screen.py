@@ -105,6 +105,21 @@ def _small_fragments(cands, nmax, adj_start, adj_nbr, adj_bond, bond_intact, act
 class ScreenMixin:
     """The screen methods of ``HammerMill`` (model.scenarios.mill.mill)."""
 
+    def _screen_setup(self):
+        """The engine's capture zone for the screen (``Simulation.set_capture_zone``) where
+        it is exactly the test of ``_screen_candidates`` with single elements as powder:
+        fragments mode, ``powder_max_elements`` 1, the analytic arc screen."""
+        s = self.settings
+        p = self.parts
+        self.engine_screen = bool(getattr(s, "screen_in_engine", False)
+                                  and s.screen_model == "fragments"
+                                  and int(s.powder_max_elements) == 1 and p.screen_mesh is None)
+        if self.engine_screen:
+            # the arc test of _screen_arc_hits: rho in the x-z plane, angle atan2(z, x)
+            self.sim.set_capture_zone((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+                                      p.chamber_radius_m, p.screen_center_rad,
+                                      p.screen_half_span_rad, s.screen_capture_ratio)
+
     def _screen_candidates(self):
         """Active elements within screen_capture_ratio x r of the screen."""
         sim = self.sim
@@ -121,6 +136,13 @@ class ScreenMixin:
 
     def _discharge(self):
         sim = self.sim
+        if getattr(self, "engine_screen", False):
+            members, _ = sim.take_captured()
+            if members.size:
+                self.discharged_fragment_sizes.extend([1] * members.size)
+                self.discharged_fragment_masses.extend(sim.mass[members].tolist())
+                self.discharged[members] = True
+            return members.size
         cand = self._screen_candidates()
         if cand.size == 0:
             return 0

@@ -48,6 +48,10 @@ class MillSettings:
     resolution_correction: str = "auto"  # auto | none | require
     powder_max_elements: int = 1
     screen_capture_ratio: float = 0.5
+    screen_in_engine: bool = True        # fragments of one element at an arc screen: taken out by
+                                         # the engine after the step that brings them to it
+                                         # (long engine calls); False: checked between short
+                                         # calls (always so for fines, larger powder, STL screens)
     screen_model: str = "fragments"      # fragments: small fragments pass whole (former);
                                          # fines: only sub-aperture fines pass (fines.py)
     fines_law_file: str = None           # None: model/parameters/fines_law.json

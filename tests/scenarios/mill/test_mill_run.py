@@ -100,9 +100,65 @@ def test_outputs_written(run):
     assert res.summary["real_time_factor"] > 0
 
 
-def test_screen_passes_powder_only(run):
+def test_engine_takes_out_free_elements_at_the_screen_in_the_step_they_reach_it(run):
+    """The default screen: the engine's capture zone (arc screen, single elements as
+    powder) takes a free element out in the step after it is put at the screen, the mill
+    books it as discharged; a free element at the side of the chamber stays."""
     res, _ = run
     mill = res.mill
+    sim = mill.sim
+    parts = mill.parts
+    assert mill.engine_screen and sim.capture_zone.size
+    act = np.flatnonzero(sim.active)
+    i, k = act[1], act[-2]
+    for e in (i, k):
+        sim.bond_intact[mill.adj_bond[np.arange(mill.adj_start[e], mill.adj_start[e + 1])]] = 0
+    led0 = mill.ledger()
+    sim.pos[i] = [0.0, 0.0, -(parts.chamber_radius_m - sim.radius[i] * 1.1)]
+    sim.pos[k] = [parts.chamber_radius_m - sim.radius[k] * 1.1, 0.0, 0.0]
+    sim.vel[[i, k]] = 0.0
+    step = sim.step
+    mill.advance(sim.time_s + mill.dt)
+    assert sim.step == step + 1
+    assert mill.discharged[i] and sim.active[i] == 0 and sim.captured_step[i] == step + 1
+    assert not mill.discharged[k] and sim.active[k] == 1
+    led = mill.ledger()
+    assert led["n_discharged"] == led0["n_discharged"] + 1
+    assert led["n_fed"] == led["n_chamber"] + led["n_discharged"]
+    assert led["discharged_mass_kg"] == pytest.approx(led0["discharged_mass_kg"] + sim.mass[i])
+
+
+def test_mill_runs_long_engine_calls_only_when_nothing_is_due():
+    """With the engine's screen a call runs up to LONG_CALL_STEPS, ends when the next
+    segment falls due, and is short while a segment waits or the speed ramps."""
+    from model.scenarios.mill import HammerMill
+    from model.scenarios.mill.mill import LONG_CALL_STEPS
+    with pytest.warns(RuntimeWarning):
+        m = HammerMill(None, MillSettings(n_segments=2, batch_interval_s=0.01,
+                                          resolution_correction="none"))
+    assert m.engine_screen
+    chunk = 20
+    m.next_seg = 1
+    wait = m.due[1] - m.sim.time_s
+    assert m._call_steps(chunk) == min(LONG_CALL_STEPS, math.ceil(wait / m.dt - 1e-9))
+    m.sim.time_s = m.due[1]                   # due (waiting at the inlet): short calls
+    assert m._call_steps(chunk) == chunk
+    m.next_seg = 2                            # all fed: long calls
+    assert m._call_steps(chunk) == LONG_CALL_STEPS
+    m.knots = (np.array([0.0, 1.0]), np.array([0.0, 2840.0]))  # speed ramping: short
+    assert m._call_steps(chunk) == chunk
+    m.engine_screen = False
+    m.knots = (np.array([0.0]), np.array([2840.0]))
+    assert m._call_steps(chunk) == chunk
+
+
+def test_screen_passes_powder_only(run):
+    """The screen checked between short engine calls (``screen_in_engine=False``; also
+    for larger powder, fines and STL screens)."""
+    res, _ = run
+    mill = res.mill
+    mill.engine_screen = False
+    mill.sim.clear_capture_zone()
     sim = mill.sim
     parts = mill.parts
     act = np.flatnonzero(sim.active)
