@@ -12,7 +12,8 @@ Cases
 - mill: the hammer mill at its default resolution; prints the real-time factor and the
   step's profile (microseconds per kernel, ``model.engine.profile``).
 - mill_former: the same with the former settings (time-step share 0.15, no inertia
-  scaling, no wall culling), measured in the same run for the side-by-side comparison.
+  scaling, no wall culling, the screen checked between short engine calls), measured in
+  the same run for the side-by-side comparison.
 - mill_reduced: the reduced-order mill (batch grinding with the DEM's kinetics,
   ``model/parameters/mill_reduced.json``): the study's 30 s in 0.1 s co-simulation steps
   at 2840 r/min with a feed pulse; prints the wall time and the real-time factor.
@@ -53,7 +54,8 @@ def _bonded_cylinder(bonded=True):
     return sim
 
 
-FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0)  # before issue 15
+FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0,  # before issue 15
+                   screen_in_engine=False)
 
 
 def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
@@ -74,6 +76,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
     sim.threads = threads
     mill.advance(warmup_s + 2 * mill.dt)  # settle the thread pool
     s0, r0, t_sim0 = sim.step, sim.rebuilds, sim.time_s
+    e0, c0 = getattr(sim, "engine_wall_s", 0.0), getattr(sim, "engine_calls", 0)
     n_act = []
     t = time.time()
     while sim.time_s < warmup_s + window_s - 0.5 * mill.dt:
@@ -81,14 +84,16 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
         n_act.append(int(sim.active.sum()))
     wall = time.time() - t
     steps = sim.step - s0
+    inside_us = 1e6 * (sim.engine_wall_s - e0) / steps
+    calls = sim.engine_calls - c0
     n = float(np.mean(n_act))
     from model.engine.profile import KERNELS, format_profile, profile_steps
     profile_steps(sim, 20)  # compiles the kernels called one by one (else in the averages)
     prof = profile_steps(sim, 300)
     step_us = 1e6 * wall / steps
-    print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (outside run_steps: "
-          f"feed, screen, snapshots, Python: {step_us - 1e6 * prof['fused_step_s']:.1f})",
-          file=sys.stderr, flush=True)
+    print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (in run_steps "
+          f"{inside_us:.1f}, outside it: feed, screen, snapshots, Python {step_us - inside_us:.1f}; "
+          f"{calls} engine calls)", file=sys.stderr, flush=True)
     return dict(case="mill_former" if former else "mill", particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
@@ -96,6 +101,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False):
                 dt_governed_by=min((v, k) for k, v in mill.stable.items() if k != "stable_s")[1],
                 element_radius_m=mill.r_el, simulated_s=round(sim.time_s - t_sim0, 6),
                 real_time_factor=round(wall / (sim.time_s - t_sim0), 1), step_us=round(step_us, 1),
+                run_steps_us=round(inside_us, 1), engine_calls=calls,
                 time_step_fraction=sim.bond_fraction, rotational_inertia_scale=round(mill.inertia_scale, 4),
                 profile_us_per_step={k: round(1e6 * v, 2) for k, v in prof.items()
                                      if k.endswith("_s") or k in KERNELS},

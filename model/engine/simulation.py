@@ -780,6 +780,7 @@ class Simulation:
                 k = min(chunk_steps, left)
                 snap = self._snapshot()
                 log[0][:] = 0
+                t_call = _time.perf_counter()
                 out = core.run_steps(k, self.dt, self.time_s, self.skin, self.check_every,
                                      ke_limit, *self._args(), E, G, C, MU, MUR, self.gravity,
                                      self.external_force, self.local_damping,
@@ -787,6 +788,10 @@ class Simulation:
                                      bool(getattr(self, "cull_walls", True)), rec, *log,
                                      self._impact_room(), self.step, self.capture_zone,
                                      self.captured_step)
+                # wall seconds inside the time-step kernels (the rest of a scenario's run
+                # is its own Python: make bench reports both)
+                self.engine_wall_s = getattr(self, "engine_wall_s", 0.0) + _time.perf_counter() - t_call
+                self.engine_calls = getattr(self, "engine_calls", 0) + 1
                 status, done, reb, t = out[:4]
                 (self.pair_start, self.pair_j, self.pair_i, self.pair_hist, self.rev_start,
                  self.rev_pair) = out[4:]
