@@ -23,7 +23,7 @@ def store(tmp_path_factory):
 
 
 def _run(tmp, store, effect, strength, seed, design="small", seeds=SEEDS, mill_seeds=(0, 1),
-         workers=1):
+         workers=2):
     data = tmp / f"data_{effect}_{strength}_{seed}"
     synthesize(effect, strength, seed, data, design=design, workers=workers, store_dir=store,
                progress=False)
