@@ -212,10 +212,13 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
         k = LONG_CALL_STEPS
         if self.next_seg < len(self.due):
             if self.settings.feed_mode == "controlled":
+                # the call's feed is credited at its start (_feed_controlled): end this call
+                # a chunk before the credit is due, so the segment goes at the start of a
+                # call of ``chunk`` steps, as with the screen checked between calls
                 rate = self.feed_rate_kg_s
                 if rate > 0:
                     need = 0.5 * float(self.seg_mass[self.next_seg]) - self.feed_credit_kg
-                    k = min(k, max(chunk, int(need / (rate * self.dt))))
+                    k = min(k, max(chunk, int(need / (rate * self.dt)) - chunk))
             else:
                 wait = self.due[self.next_seg] - t
                 if wait <= 1e-12:

@@ -145,6 +145,22 @@ def test_mill_runs_long_engine_calls_only_when_nothing_is_due():
     assert m._call_steps(chunk) == chunk
     m.next_seg = 2                            # all fed: long calls
     assert m._call_steps(chunk) == LONG_CALL_STEPS
+    # controlled feed: the call ends a chunk before the credit (paid at a call's start) is due
+    m.settings.feed_mode = "controlled"
+    m.next_seg = 1
+    m.feed_rate_kg_s = 0.05
+    m.feed_credit_kg = 0.0                    # due in ~58,000 steps: long calls
+    assert m._call_steps(chunk) == LONG_CALL_STEPS
+    m.feed_credit_kg = 0.5 * m.seg_mass[1] - 0.05 * m.dt * 500.5   # due in 500 steps
+    assert m._call_steps(chunk) == 500 - chunk
+    m.feed_credit_kg = 0.5 * m.seg_mass[1] - 0.05 * m.dt * chunk
+    assert m._call_steps(chunk) == chunk
+    m.feed_credit_kg = m.seg_mass[1]          # owed, waiting at the inlet: short calls
+    assert m._call_steps(chunk) == chunk
+    m.feed_rate_kg_s = 0.0                    # no feed: long calls
+    assert m._call_steps(chunk) == LONG_CALL_STEPS
+    m.settings.feed_mode = "batch"
+    m.next_seg = 2
     m.knots = (np.array([0.0, 1.0]), np.array([0.0, 2840.0]))  # speed ramping: short
     assert m._call_steps(chunk) == chunk
     m.engine_screen = False
