@@ -1131,53 +1131,48 @@ def kinetic_check(vel, omega, mass, inertia, active, pos, radius, dt):
 CAPTURE_PARAMS = 14
 
 
-@njit(cache=True)
-def capture_free(pos, vel, omega, force, torque, radius, active, zone, live, bond_intact,
-                 bond_start, bond_rev_start, bond_rev, captured_step, step_no):
-    """Take out, at step ``step_no``, every active particle with no intact bond whose
-    surface is within k x its radius of the inside of a cylinder arc (a screen in the
-    chamber wall: R - rho - r <= k r, the angle within the span, the axial coordinate within
-    the half length): active = 0, velocities and loads zeroed (as ``Simulation.deactivate``),
-    ``captured_step[i] = step_no``. Bonds are read from the ``live_bonds`` lists (a bond
-    broken since their refresh is listed with intact = 0). Serial and position-only, so the
-    result does not depend on the thread count. Returns the number taken out."""
-    ox, oy, oz = zone[0], zone[1], zone[2]
-    R = zone[9]
-    centre = zone[10]
-    half_span = zone[11]
-    band = zone[12]
-    half_len = zone[13]
+@njit(cache=True, inline="always")
+def in_capture_band(px, py, pz, r, zone):
+    """Whether a sphere at (px, py, pz) of radius r has its surface within k r of the
+    inside of the zone's cylinder arc: R - rho - r <= k r, the angle within the span, the
+    axial coordinate within the half length (``CAPTURE_PARAMS``)."""
+    dx = px - zone[0]
+    dy = py - zone[1]
+    dz = pz - zone[2]
+    u = dx * zone[3] + dy * zone[4] + dz * zone[5]
+    v = dx * zone[6] + dy * zone[7] + dz * zone[8]
+    if zone[9] - math.sqrt(u * u + v * v) - r > zone[12] * r:
+        return False
     ax = zone[4] * zone[8] - zone[5] * zone[7]
     ay = zone[5] * zone[6] - zone[3] * zone[8]
     az = zone[3] * zone[7] - zone[4] * zone[6]
-    taken = 0
+    if abs(dx * ax + dy * ay + dz * az) > zone[13]:
+        return False
+    d = math.atan2(v, u) - zone[10]
+    d = (d + math.pi) % (2.0 * math.pi) - math.pi
+    return abs(d) <= zone[11]
+
+
+@njit(cache=True)
+def capture_free(pos, vel, omega, force, torque, radius, active, zone, live, bond_intact,
+                 bond_start, bond_rev_start, bond_rev, captured_step, step_no):
+    """Take out, at step ``step_no``, every active particle with no intact bond that is in
+    the zone's band (``in_capture_band``): active = 0, velocities and loads zeroed (as
+    ``Simulation.deactivate``), ``captured_step[i] = step_no``. Bonds are read from the
+    ``live_bonds`` lists (a bond broken since their refresh is listed with intact = 0).
+    Serial and position-only, so the result does not depend on the thread count."""
     for i in range(pos.shape[0]):
-        if active[i] == 0:
-            continue
-        dx = pos[i, 0] - ox
-        dy = pos[i, 1] - oy
-        dz = pos[i, 2] - oz
-        u = dx * zone[3] + dy * zone[4] + dz * zone[5]
-        v = dx * zone[6] + dy * zone[7] + dz * zone[8]
-        rho = math.sqrt(u * u + v * v)
-        if R - rho - radius[i] > band * radius[i]:
-            continue
-        if abs(dx * ax + dy * ay + dz * az) > half_len:
-            continue
-        d = math.atan2(v, u) - centre
-        d = (d + math.pi) % (2.0 * math.pi) - math.pi
-        if abs(d) > half_span:
+        if active[i] == 0 or not in_capture_band(pos[i, 0], pos[i, 1], pos[i, 2], radius[i], zone):
             continue
         bonded = False
         for q in range(bond_start[i], bond_start[i + 1]):
             if bond_intact[live[q]] != 0:
                 bonded = True
                 break
-        if not bonded:
-            for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
-                if bond_intact[live[bond_rev[q]]] != 0:
-                    bonded = True
-                    break
+        for q in range(bond_rev_start[i], bond_rev_start[i + 1]):
+            if bond_intact[live[bond_rev[q]]] != 0:
+                bonded = True
+                break
         if bonded:
             continue
         active[i] = 0
@@ -1187,8 +1182,6 @@ def capture_free(pos, vel, omega, force, torque, radius, active, zone, live, bon
             force[i, k] = 0.0
             torque[i, k] = 0.0
         captured_step[i] = step_no
-        taken += 1
-    return taken
 
 
 @njit(cache=True)

@@ -212,27 +212,13 @@ class Simulation:
     # ------------------------------------------------------------------ capture zone
     def set_capture_zone(self, origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio,
                          half_length_m=math.inf):
-        """A screen in a cylinder wall, checked by the engine after every step's drift: an
-        active particle with no intact bond whose surface comes within ``band_ratio`` x its
-        radius of the cylinder (radius ``radius_m`` about the axis e1 x e2 through
-        ``origin``), inside the arc ``centre_rad`` +- ``half_span_rad`` (angles from e1
-        towards e2) and within ``half_length_m`` of the origin along the axis, is taken out
-        (as ``deactivate``) at that step; ``take_captured()`` lists them. A scenario with
-        a screen can then run long calls instead of checking between short ones."""
-        e1 = np.asarray(e1, float)
-        e2 = np.asarray(e2, float)
-        if e1.shape != (3,) or e2.shape != (3,) or not (np.all(np.isfinite(e1)) and np.all(np.isfinite(e2))):
-            raise ParameterError("capture zone axes e1 and e2 must be finite 3-vectors")
-        if abs(np.linalg.norm(e1) - 1) > 1e-9 or abs(np.linalg.norm(e2) - 1) > 1e-9 or abs(e1 @ e2) > 1e-9:
-            raise ParameterError("capture zone axes e1 and e2 must be orthonormal")
-        positive("radius_m", radius_m, unit="m")
-        check_range("half_span_rad", half_span_rad, 0.0, math.pi, unit="rad")
-        check_range("band_ratio", band_ratio, 0.0, 10.0)
-        if not half_length_m > 0:
-            raise ParameterError(f"half_length_m = {half_length_m} is outside the allowed range (0, inf] m")
-        self.capture_zone = np.r_[np.asarray(origin, float).reshape(3), e1, e2, radius_m,
-                                  centre_rad, half_span_rad, band_ratio, half_length_m]
-        assert self.capture_zone.shape == (core.CAPTURE_PARAMS,)
+        """A screen in a cylinder wall (the zone of ``capture_zone``), checked by the engine
+        after every step's drift: an active particle with no intact bond in its band is
+        taken out (as ``deactivate``) at that step; ``take_captured()`` lists them. A
+        scenario with a screen can then run long calls instead of checking between short
+        ones."""
+        self.capture_zone = capture_zone(origin, e1, e2, radius_m, centre_rad, half_span_rad,
+                                         band_ratio, half_length_m)
         self._capture_arrays()
 
     def clear_capture_zone(self):
@@ -248,7 +234,6 @@ class Simulation:
             old = cs if cs is not None else np.zeros(0, np.int64)
             self.captured_step = np.full(n, -1, np.int64)
             self.captured_step[:min(n, old.shape[0])] = old[:n]
-            self._captured_taken = getattr(self, "_captured_taken", -1)
 
     def take_captured(self):
         """Indices of the particles the capture zone took out since the last call (by step,
@@ -997,6 +982,30 @@ def _with_normals(t):
 
 
 HIST_WIDTH = 4  # contact history columns: tangential spring (3), touching flag (1)
+
+
+def capture_zone(origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio,
+                 half_length_m=math.inf):
+    """The parameters of a capture zone (``core.CAPTURE_PARAMS``, ``core.in_capture_band``):
+    a sphere is in it where its surface comes within ``band_ratio`` x its radius of the
+    cylinder (radius ``radius_m`` about the axis e1 x e2 through ``origin``), inside the arc
+    ``centre_rad`` +- ``half_span_rad`` (angles from e1 towards e2) and within
+    ``half_length_m`` of the origin along the axis. Bad values are refused by name."""
+    e1 = np.asarray(e1, float)
+    e2 = np.asarray(e2, float)
+    if e1.shape != (3,) or e2.shape != (3,) or not (np.all(np.isfinite(e1)) and np.all(np.isfinite(e2))):
+        raise ParameterError("capture zone axes e1 and e2 must be finite 3-vectors")
+    if abs(np.linalg.norm(e1) - 1) > 1e-9 or abs(np.linalg.norm(e2) - 1) > 1e-9 or abs(e1 @ e2) > 1e-9:
+        raise ParameterError("capture zone axes e1 and e2 must be orthonormal")
+    positive("radius_m", radius_m, unit="m")
+    check_range("half_span_rad", half_span_rad, 0.0, math.pi, unit="rad")
+    check_range("band_ratio", band_ratio, 0.0, 10.0)
+    if not half_length_m > 0:
+        raise ParameterError(f"half_length_m = {half_length_m} is outside the allowed range (0, inf] m")
+    z = np.r_[np.asarray(origin, float).reshape(3), e1, e2, radius_m, centre_rad, half_span_rad,
+              band_ratio, half_length_m]
+    assert z.shape == (core.CAPTURE_PARAMS,)
+    return z
 
 
 def _no_impact_log():

@@ -1,27 +1,20 @@
 """The screen: which elements reach it, which of them are small enough fragments to pass,
 and their discharge (``ScreenMixin`` of ``HammerMill``)."""
-import math
 
 import numpy as np
 from numba import njit
 
+from model.engine.core import in_capture_band
 from model.engine.geometry_kernels import closest_point_triangle
+from model.engine.simulation import capture_zone
 
 
 @njit(cache=True)
-def _screen_arc_hits(pos, radius, active, R, center, half_span, capture_ratio):
+def _screen_arc_hits(pos, radius, active, zone):
     out = np.empty(pos.shape[0], np.int64)
     m = 0
     for i in range(pos.shape[0]):
-        if active[i] == 0:
-            continue
-        x, z = pos[i, 0], pos[i, 2]
-        rho = math.sqrt(x * x + z * z)
-        if R - rho - radius[i] > capture_ratio * radius[i]:
-            continue
-        d = math.atan2(z, x) - center
-        d = (d + math.pi) % (2.0 * math.pi) - math.pi
-        if abs(d) <= half_span:
+        if active[i] != 0 and in_capture_band(pos[i, 0], pos[i, 1], pos[i, 2], radius[i], zone):
             out[m] = i
             m += 1
     return out[:m]
@@ -115,10 +108,15 @@ class ScreenMixin:
                                   and s.screen_model == "fragments"
                                   and int(s.powder_max_elements) == 1 and p.screen_mesh is None)
         if self.engine_screen:
-            # the arc test of _screen_arc_hits: rho in the x-z plane, angle atan2(z, x)
-            self.sim.set_capture_zone((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
-                                      p.chamber_radius_m, p.screen_center_rad,
-                                      p.screen_half_span_rad, s.screen_capture_ratio)
+            self.sim.capture_zone = self._screen_zone()
+
+    def _screen_zone(self):
+        """The arc screen as a capture zone: the chamber's cylinder about the shaft (y), the
+        angle atan2(z, x) within the screen's span."""
+        p = self.parts
+        return capture_zone((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+                            p.chamber_radius_m, p.screen_center_rad, p.screen_half_span_rad,
+                            self.settings.screen_capture_ratio)
 
     def _screen_candidates(self):
         """Active elements within screen_capture_ratio x r of the screen."""
@@ -126,8 +124,7 @@ class ScreenMixin:
         p = self.parts
         cap = self.settings.screen_capture_ratio
         if p.screen_mesh is None:
-            return _screen_arc_hits(sim.pos, sim.radius, sim.active, p.chamber_radius_m,
-                                    p.screen_center_rad, p.screen_half_span_rad, cap)
+            return _screen_arc_hits(sim.pos, sim.radius, sim.active, self._screen_zone())
         if not hasattr(self, "_screen_tri"):
             self._screen_tri = np.ascontiguousarray(p.screen_mesh.triangles)
             self._screen_lo, self._screen_hi = p.screen_mesh.bounds()
