@@ -71,21 +71,34 @@ def default_store(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)     # the first builds the shared store: ~20 min on 2 cores
 @pytest.mark.parametrize("effect", list(effects.EFFECTS))
 def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_factory,
                                                                        default_store, effect):
-    """The issue's check on the default design (the first about 25 minutes on 2 cores, the
-    next about 8: the model's runs are shared)."""
+    """The issue's check on the default design (the first about 20 minutes on 2 cores, the
+    next about 5-7: the model's runs are shared). Where the hidden effect opens a gap on the
+    held-out conditions (RMS z > 2) of an experiment it acts in, the gap at least halves; in
+    an experiment it does not act in (the compression test for the mill's loss) the data are
+    the base model's, and the added effect (with its re-fitted strength scale) must not make
+    the held-out conditions worse than the workflow's own gate allows."""
     store = default_store
     res, v, out = _run(tmp_path_factory.mktemp(effect), store, effect, 1.0, 0, design="default",
                        seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
     assert v["status"] == "named" and v["effect"] == effect, v["candidates"]
+    acts_in = set(effects.get_effect(effect).scenarios)
     for exp, parts in v["gap"][effect].items():
-        if "held_out" in parts and parts["held_out"]["rms_z_before"] > 2:
-            assert parts["held_out"]["rms_z_after"] <= 0.5 * parts["held_out"]["rms_z_before"]
+        if "held_out" not in parts:
+            continue
+        before, after = parts["held_out"]["rms_z_before"], parts["held_out"]["rms_z_after"]
+        if exp in acts_in:
+            if before > 2:
+                assert after <= 0.5 * before, (exp, before, after)
+        else:
+            assert after <= v["thresholds"]["held_out_ratio"] * before, (exp, before, after)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)     # run alone it builds the store itself
 def test_default_design_null_data_no_disagreement(tmp_path_factory, default_store):
     store = default_store
     res, v, out = _run(tmp_path_factory.mktemp("none"), store, "none", 1.0, 0, design="default",
