@@ -12,7 +12,7 @@ def main(argv=None):
                     "compression_summary.csv and/or mill.csv")
     ap.add_argument("--out", required=True, help="output folder (verdict.json, report.md, ...)")
     ap.add_argument("--root-model", help="root model file (default: the calibrated one)")
-    ap.add_argument("--seeds", type=int, default=4, help="packing seeds per compression configuration")
+    ap.add_argument("--seeds", type=int, default=8, help="packing seeds per compression configuration")
     ap.add_argument("--mill-seeds", type=int, default=2, help="seeds per mill condition")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--store", help="run store shared between workflows (default: OUT/runs)")

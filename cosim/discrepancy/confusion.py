@@ -36,7 +36,7 @@ def outcome(hidden, v):
 
 
 def run(out, effects, strengths, seeds, null_seeds, design="default", confirm=False, workers=2,
-        model_seeds=(0, 1, 2, 3), mill_seeds=(0, 1), store=None, log=print):
+        model_seeds=tuple(range(8)), mill_seeds=(0, 1), store=None, log=print):
     out = Path(out)
     store = Path(store) if store else out / "store"
     cases = [(e, s, sd) for e in effects for s in strengths for sd in seeds]

@@ -29,8 +29,8 @@ def candidate_scores(fits):
     out = {}
     for name, f in fits.items():
         out[name] = {k: f[k] for k in ("k", "n", "chi2", "bic", "delta_bic_vs_base", "lrt_stat",
-                                       "lrt_p", "fitted_rms_z", "held_out_rms_z", "passes",
-                                       "strength_scale", "effects")}
+                                       "lrt_p", "fitted_rms_z", "held_out_rms_z", "held_out_p",
+                                       "passes", "strength_scale", "effects")}
     return out
 
 
@@ -78,12 +78,13 @@ def write_outputs(res, out):
     with open(out / "candidates.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["candidate", "k", "chi2", "bic", "delta_bic_vs_base", "lrt_p",
-                    "fitted_rms_z", "held_out_rms_z", "passes", "strength_scale", "parameters"])
+                    "fitted_rms_z", "held_out_rms_z", "held_out_p", "passes", "strength_scale",
+                    "parameters"])
         for n, f in sorted(res["fits"].items(), key=lambda kv: kv[1]["bic"]):
             w.writerow([n, f["k"], f"{f['chi2']:.3f}", f"{f['bic']:.3f}",
                         f"{f['delta_bic_vs_base']:.3f}", f"{f['lrt_p']:.3g}",
                         f"{f['fitted_rms_z']:.3f}", f"{f['held_out_rms_z']:.3f}",
-                        int(f["passes"]), f"{f['strength_scale']:.5f}",
+                        f"{f['held_out_p']:.3g}", int(f["passes"]), f"{f['strength_scale']:.5f}",
                         json.dumps(_clean(f["effects"]))])
     plots = plot(res, out)
     (out / "report.md").write_text(report_md(res, v, plots))
@@ -155,12 +156,13 @@ def report_md(res, v, plots):
             L.append(f"| {r['experiment']} | {r['label']} | {r['feature']} | {_fmt(r['measured'], 4)} "
                      f"| {_fmt(r['model'], 4)} | {r['z']:+.1f} |")
     L += ["", "## Candidates (fitted on the fitted conditions; BIC and LRT against the base re-fit)", "",
-          "| candidate | k | chi2 | dBIC vs base | LRT p | RMS z fitted | RMS z held out | passes | parameters |",
+          "| candidate | k | chi2 | dBIC vs base | LRT p | RMS z fitted | RMS z held out (noise p) | passes | parameters |",
           "|---|---|---|---|---|---|---|---|---|"]
     for n, f in sorted(res["fits"].items(), key=lambda kv: kv[1]["bic"]):
         p = dict(f["effects"].get(n, {}), strength_scale=round(f["strength_scale"], 4))
         L.append(f"| {n} | {f['k']} | {f['chi2']:.1f} | {f['delta_bic_vs_base']:.1f} | "
-                 f"{_fmt(f['lrt_p'])} | {f['fitted_rms_z']:.2f} | {_fmt(f['held_out_rms_z'])} | "
+                 f"{_fmt(f['lrt_p'])} | {f['fitted_rms_z']:.2f} | {_fmt(f['held_out_rms_z'])} "
+                 f"({_fmt(f['held_out_p'])}) | "
                  f"{'yes' if f['passes'] else 'no'} | {json.dumps(_clean(p))} |")
     L += ["", "Thresholds: " + ", ".join(f"{k} {v_}" for k, v_ in THRESHOLDS.items()), ""]
     if res["gaps"]:

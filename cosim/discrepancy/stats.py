@@ -27,9 +27,11 @@ under the null: a 50:50 mixture of chi^2_0 and chi^2_1 for one parameter, 1/4:1/
 chi^2_0,1,2 for two); and the RMS z on the held-out conditions.
 
 Verdict (thresholds in ``THRESHOLDS``): a candidate *passes* when its BIC is lower than
-the base re-fit's by more than 10, its LRT p-value is below 0.001 and its held-out RMS z is
-at most 1.1 x the base re-fit's (a held-out set an effect does not touch is noise for both:
-the test is that the effect does not make the predictions worse). No candidate passes: ``no_disagreement`` when nothing is
+the base re-fit's by more than 10, its LRT p-value is below 0.001 and its held-out
+predictions are not worse than the base re-fit's: a held-out RMS z at most 1.1 x the base
+re-fit's, or held-out residuals consistent with the noise model (chi^2 of the held-out z
+with p > 0.01; a held-out set an effect does not touch is noise for both, and at the noise
+level the ratio of two RMS z's is noise too). No candidate passes: ``no_disagreement`` when nothing is
 flagged, else ``unexplained``. The best passing candidate is ``named`` when its BIC is lower
 than every other candidate's by more than 6 ("strong" on Kass & Raftery's scale); otherwise
 ``ambiguous`` between it and the runner-up.
@@ -44,7 +46,7 @@ from model import effects as effects_lib
 Z_FLAG = 3.0
 ALPHA = 2 * stats.norm.sf(Z_FLAG)
 THRESHOLDS = dict(bic_vs_base=10.0, bic_vs_runner_up=6.0, lrt_p=1e-3, held_out_ratio=1.1,
-                  z_flag=Z_FLAG, family_alpha=ALPHA)
+                  held_out_noise_p=0.01, z_flag=Z_FLAG, family_alpha=ALPHA)
 FLOOR = {"initial_stiffness_N_mm": (0.0, 0.01), "F_R_N": (1.0, 0.0), "L_mm": (0.01, 0.0),
          "post_peak_slope_N_mm": (0.0, 0.02), "breakage_rate": (0.002, 0.0),
          "shaft_power_W": (1.0, 0.01), "no_load_power_W": (1.0, 0.01)}
@@ -226,6 +228,21 @@ def lrt_p(delta, df):
     return float(p) if p.ndim == 0 else p
 
 
+def held_out_noise_p(z):
+    """p-value of the held-out z's under the noise model (chi^2 with one degree per z)."""
+    z = np.asarray(z, float)
+    return float(stats.chi2.sf(float(np.sum(z ** 2)), z.size)) if z.size else math.nan
+
+
+def held_out_not_worse(rms_z, base_rms_z, p):
+    """The held-out gate: predictions at most 1.1 x the base re-fit's RMS z, or consistent
+    with the noise model (p > 0.01); no held-out conditions: passes."""
+    if not math.isfinite(rms_z):
+        return True
+    return bool(rms_z <= THRESHOLDS["held_out_ratio"] * base_rms_z
+                or (math.isfinite(p) and p > THRESHOLDS["held_out_noise_p"]))
+
+
 def score(fits, held_mask):
     """BIC, LRT against the base re-fit and held-out RMS z for every fit (in place)."""
     base = fits[BASE_REFIT]
@@ -234,6 +251,7 @@ def score(fits, held_mask):
         f["held_out_rms_z"] = float(np.sqrt(np.mean(f["z"][held_mask] ** 2))) if held_mask.any() \
             else math.nan
         f["fitted_rms_z"] = float(np.sqrt(f["chi2"] / max(f["n"], 1)))
+        f["held_out_p"] = held_out_noise_p(f["z"][held_mask]) if held_mask.any() else math.nan
     for name, f in fits.items():
         if name == BASE_REFIT:
             f.update(delta_bic_vs_base=0.0, lrt_stat=0.0, lrt_p=1.0)
@@ -243,9 +261,8 @@ def score(fits, held_mask):
                  lrt_p=lrt_p(d, f["k"] - base["k"]))
         f["passes"] = bool(f["delta_bic_vs_base"] > THRESHOLDS["bic_vs_base"]
                            and f["lrt_p"] < THRESHOLDS["lrt_p"]
-                           and (not held_mask.any()
-                                or f["held_out_rms_z"] <= THRESHOLDS["held_out_ratio"]
-                                * base["held_out_rms_z"]))
+                           and held_out_not_worse(f["held_out_rms_z"], base["held_out_rms_z"],
+                                                  f["held_out_p"]))
     base["passes"] = False
     return fits
 

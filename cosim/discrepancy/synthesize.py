@@ -12,7 +12,7 @@ with measurement noise of a documented size (``NOISE``) and nothing that tells t
 The default design (``DESIGNS["default"]``) holds what separates the library's effects:
 two specimen sizes (half and three-quarter size segments of the study's shape, 7 x 18.75 and
 10.5 x 28.1 mm, to stay within 10 minutes on 2 cores), three loading speeds (0.1, 1,
-10 mm/s), both directions, four replicates per condition; the mill at three rotor speeds
+10 mm/s), both directions, eight replicates per condition; the mill at three rotor speeds
 with feed and five without. ``--design small`` is the quick one of the tests.
 """
 import argparse
@@ -43,7 +43,7 @@ DESIGNS = {
         compression=[("axial", 7.0, 18.75, 0.1), ("axial", 7.0, 18.75, 1.0),
                      ("axial", 7.0, 18.75, 10.0), ("radial", 7.0, 18.75, 0.1),
                      ("radial", 7.0, 18.75, 10.0), ("axial", 10.5, 28.125, 0.1)],
-        replicates=4,
+        replicates=8,
         mill_loaded=[1500.0, 2000.0, 2840.0], mill_segments=2,
         mill_times_s=[0.02, 0.04, 0.06, 0.08], mill_replicates=1,
         mill_no_load=[1000.0, 1500.0, 2000.0, 2840.0, 3500.0], no_load_replicates=2,

@@ -1,6 +1,6 @@
 """The discrepancy workflow: simulate, locate, name, add; verdict.json and report.md.
 
-    python -m cosim.discrepancy --measured DIR --out DIR [--root-model FILE] [--seeds 4]
+    python -m cosim.discrepancy --measured DIR --out DIR [--root-model FILE] [--seeds 8]
 
 1. Simulate the measured conditions with the current model (``--seeds`` packings per
    compression configuration, ``--mill-seeds`` per mill condition), plus the runs the
@@ -139,7 +139,7 @@ def full_run_predictions(obs, root, strength_scale, effects, executor, store, se
 
 
 # ------------------------------------------------------------------ the workflow
-def run_workflow(measured_dir, out_dir, root_model=None, seeds=(0, 1, 2, 3), mill_seeds=(0, 1),
+def run_workflow(measured_dir, out_dir, root_model=None, seeds=tuple(range(8)), mill_seeds=(0, 1),
                  workers=2, store_dir=None, candidates=None, progress=True, log=print,
                  confirm=True):
     """The whole workflow; ``confirm=False`` skips step 4's full runs (the verdict without

@@ -71,6 +71,22 @@ def test_verdict_rules():
     assert decide(fits, False)["status"] == "no_disagreement"
 
 
+def test_held_out_gate():
+    """The held-out gate: not worse than 1.1 x the base re-fit's RMS z, or consistent with
+    the noise model; the noise p is the chi^2 tail of the held-out z's, calibrated on N(0,1)."""
+    from scipy import stats as st
+    from cosim.discrepancy.stats import held_out_noise_p, held_out_not_worse
+    z = np.array([1.0, -2.0, 0.5, 1.5])
+    assert held_out_noise_p(z) == pytest.approx(st.chi2.sf(7.5, 4))
+    rng = np.random.default_rng(2)
+    p = np.array([held_out_noise_p(rng.standard_normal(13)) for _ in range(20_000)])
+    assert np.mean(p < 0.01) == pytest.approx(0.01, rel=0.15)
+    assert held_out_not_worse(0.935, 0.811, held_out_noise_p(np.full(13, 0.935)))  # at noise level
+    assert held_out_not_worse(3.0, 2.8, 1e-9)                       # worse, but within 1.1 x
+    assert not held_out_not_worse(3.2, 2.8, held_out_noise_p(np.full(13, 3.2)))    # worse, and a gap
+    assert held_out_not_worse(float("nan"), 1.0, float("nan"))      # no held-out conditions
+
+
 def test_separating_experiment_between_rate_law_and_compliance():
     """Two candidates fitted equally well at one speed differ at another: the rate law moves
     F_R with speed, the compliance does not."""

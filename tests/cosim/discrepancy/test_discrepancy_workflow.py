@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
+from cosim.discrepancy.stats import held_out_not_worse
 from cosim.discrepancy.synthesize import synthesize
 from cosim.discrepancy.workflow import run_workflow
 from model import effects
@@ -79,11 +81,12 @@ def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_
     next about 5-7: the model's runs are shared). Where the hidden effect opens a gap on the
     held-out conditions (RMS z > 2) of an experiment it acts in, the gap at least halves; in
     an experiment it does not act in (the compression test for the mill's loss) the data are
-    the base model's, and the added effect (with its re-fitted strength scale) must not make
-    the held-out conditions worse than the workflow's own gate allows."""
+    the base model's, and the added effect (with its re-fitted strength scale, re-run in
+    full) must not make the held-out conditions worse than the workflow's own held-out gate
+    allows."""
     store = default_store
     res, v, out = _run(tmp_path_factory.mktemp(effect), store, effect, 1.0, 0, design="default",
-                       seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
+                       seeds=tuple(range(8)), mill_seeds=(0, 1), workers=2)
     assert v["status"] == "named" and v["effect"] == effect, v["candidates"]
     acts_in = set(effects.get_effect(effect).scenarios)
     for exp, parts in v["gap"][effect].items():
@@ -93,8 +96,10 @@ def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_
         if exp in acts_in:
             if before > 2:
                 assert after <= 0.5 * before, (exp, before, after)
-        else:
-            assert after <= v["thresholds"]["held_out_ratio"] * before, (exp, before, after)
+        else:       # the workflow's held-out gate: not worse by 1.1 x, or at the noise level
+            n = parts["held_out"]["n"]
+            assert held_out_not_worse(after, before, float(chi2.sf(n * after ** 2, n))), \
+                (exp, before, after)
 
 
 @pytest.mark.slow
@@ -102,5 +107,5 @@ def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_
 def test_default_design_null_data_no_disagreement(tmp_path_factory, default_store):
     store = default_store
     res, v, out = _run(tmp_path_factory.mktemp("none"), store, "none", 1.0, 0, design="default",
-                       seeds=(0, 1, 2, 3), mill_seeds=(0, 1), workers=2)
+                       seeds=tuple(range(8)), mill_seeds=(0, 1), workers=2)
     assert v["status"] == "no_disagreement"
