@@ -11,9 +11,14 @@ with measurement noise of a documented size (``NOISE``) and nothing that tells t
 
 The default design (``DESIGNS["default"]``) holds what separates the library's effects:
 two specimen sizes (half and three-quarter size segments of the study's shape, 7 x 18.75 and
-10.5 x 28.1 mm, to stay within 10 minutes on 2 cores), three loading speeds (0.1, 1,
-10 mm/s), both directions, eight replicates per condition; the mill at three rotor speeds
-with feed and five without. ``--design small`` is the quick one of the tests.
+10.5 x 28.1 mm, to stay within 10 minutes on 2 cores), loading speeds over four decades
+(axial 0.01, 10 and 100 mm/s, radial 0.01 and 10, the larger size at 0.1), both directions,
+eight replicates per condition; the mill at three rotor speeds with feed and five without.
+The workflow holds out the interior speed (axial at 10 mm/s): placed off the centre of the
+fitted speeds' logarithms, so that a rate law missing from the model opens a gap there that
+a re-fitted strength alone cannot close (at the former 0.1, 1 and 10 mm/s the held-out speed
+sat at that centre, and the gap stayed at the noise level). ``--design small`` is the quick
+one of the tests.
 """
 import argparse
 import json
@@ -40,8 +45,8 @@ CURVE_POINTS = 150
 
 DESIGNS = {
     "default": dict(
-        compression=[("axial", 7.0, 18.75, 0.1), ("axial", 7.0, 18.75, 1.0),
-                     ("axial", 7.0, 18.75, 10.0), ("radial", 7.0, 18.75, 0.1),
+        compression=[("axial", 7.0, 18.75, 0.01), ("axial", 7.0, 18.75, 10.0),
+                     ("axial", 7.0, 18.75, 100.0), ("radial", 7.0, 18.75, 0.01),
                      ("radial", 7.0, 18.75, 10.0), ("axial", 10.5, 28.125, 0.1)],
         replicates=8,
         mill_loaded=[1500.0, 2000.0, 2840.0], mill_segments=2,

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
-from cosim.discrepancy.stats import held_out_not_worse
+from cosim.discrepancy.stats import held_out_noise_p, held_out_not_worse
 from cosim.discrepancy.synthesize import synthesize
 from cosim.discrepancy.workflow import run_workflow
 from model import effects
@@ -78,8 +77,9 @@ def default_store(tmp_path_factory):
 def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_factory,
                                                                        default_store, effect):
     """The issue's check on the default design (the first about 20 minutes on 2 cores, the
-    next about 5-7: the model's runs are shared). Where the hidden effect opens a gap on the
-    held-out conditions (RMS z > 2) of an experiment it acts in, the gap at least halves; in
+    next about 5-7: the model's runs are shared). On the held-out conditions of the
+    experiment the hidden effect acts in, the design opens a gap (RMS z > 2: above the noise
+    level, where a halving means something) and the added effect at least halves it; in
     an experiment it does not act in (the compression test for the mill's loss) the data are
     the base model's, and the added effect (with its re-fitted strength scale, re-run in
     full) must not make the held-out conditions worse than the workflow's own held-out gate
@@ -93,12 +93,11 @@ def test_default_design_typical_strength_named_and_held_out_gap_halves(tmp_path_
         if "held_out" not in parts:
             continue
         before, after = parts["held_out"]["rms_z_before"], parts["held_out"]["rms_z_after"]
-        if exp in acts_in:
-            if before > 2:
-                assert after <= 0.5 * before, (exp, before, after)
+        if exp in acts_in:     # the design opens a held-out gap, the added effect halves it
+            assert before > 2 and after <= 0.5 * before, (exp, before, after)
         else:       # the workflow's held-out gate: not worse by 1.1 x, or at the noise level
             n = parts["held_out"]["n"]
-            assert held_out_not_worse(after, before, float(chi2.sf(n * after ** 2, n))), \
+            assert held_out_not_worse(after, before, held_out_noise_p(np.full(n, after))), \
                 (exp, before, after)
 
 
