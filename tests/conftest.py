@@ -3,11 +3,17 @@ every run happens in a fresh Python process, as an importer would load it (build
 loading in one process would run the source tree, not the FMU).
 
 The FMU's per-user cache (bundled model package, numba kernels, packings) is pointed at
-``<repo>/.cache/fmu`` so that test sessions on one machine pay numba's compile cost once."""
+``<repo>/.cache/fmu`` so that test sessions on one machine pay numba's compile cost once.
+When a session will use the FMU, it is built and stepped once in a background process as
+soon as the tests are collected (``tests/warm_fmu.py``): on a fresh clone that compiles the
+bundle's kernels (~3 min of one core) while the first tests run, instead of inside the first
+FMU test; ``fmu_path`` waits for it and hands out the FMU it built."""
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -26,8 +32,44 @@ def fmu_env(**extra):
     return env
 
 
+_WARM = {}
+
+
+def pytest_collection_finish(session):
+    """Start the FMU's build and warm-up in the background if a collected test needs it."""
+    if session.config.option.collectonly or not any(
+            "fmu_path" in getattr(item, "fixturenames", ()) for item in session.items):
+        return
+    out = Path(tempfile.mkdtemp(prefix="astramill_fmu_"))
+    log = open(out / "warm.log", "w")
+    _WARM.update(out=out, log=log, proc=subprocess.Popen(
+        [sys.executable, str(REPO / "tests" / "warm_fmu.py"), str(out)], cwd=REPO,
+        env=fmu_env(), stdout=log, stderr=subprocess.STDOUT))
+
+
+def pytest_sessionfinish(session):
+    proc = _WARM.pop("proc", None)
+    if proc is not None:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        _WARM["log"].close()
+        shutil.rmtree(_WARM["out"], ignore_errors=True)
+
+
 @pytest.fixture(scope="session")
 def fmu_path(tmp_path_factory):
+    proc = _WARM.get("proc")
+    if proc is not None:
+        try:
+            rc = proc.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = None
+        built = _WARM["out"] / "AstragalusHammerMill.fmu"
+        if rc == 0 and built.exists():
+            return built
+        # the warm-up failed: build here, so that a failing build reports itself
     out = tmp_path_factory.mktemp("fmu_build")
     r = subprocess.run([sys.executable, "-m", "fmu.build", "--out", str(out)], cwd=REPO,
                        env=fmu_env(), capture_output=True, text=True, timeout=600)
