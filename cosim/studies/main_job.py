@@ -33,7 +33,7 @@ FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.04, feed_mass_kg=0.00
 def fmu_studies(out):
     """Step 3: build the FMU if needed, a speed sweep through it and the speed optimisation
     (both in ``out``, sharing one run store)."""
-    from cosim.studies import mill_sweep, mill_optimise
+    from cosim.studies import mill_sweep, optimise
     d = FMU_DEMO
     t = time.time()
     print("3/3 the mill as an FMU: build, a rotor-speed sweep through it and the casadi speed "
@@ -52,7 +52,7 @@ def fmu_studies(out):
                                    feed_mass_kg=d["feed_mass_kg"])
     res = {}
     try:
-        r = mill_optimise.optimise_speed(
+        r = optimise.optimise_speed(
             ev, rpm_bounds=(min(d["rpms"]), max(d["rpms"])), at_time_s=d["horizon_s"],
             eta_required=d["eta_required"], power_limit_W=d["power_limit_W"],
             n_initial=len(d["rpms"]), max_rounds=2, out_dir=out,
@@ -63,7 +63,7 @@ def fmu_studies(out):
                    prediction=r["prediction"], verification=r["verification"],
                    eta_required=d["eta_required"], power_limit_W=d["power_limit_W"],
                    at_time_s=d["horizon_s"])
-    except mill_optimise.Infeasible as e:
+    except optimise.Infeasible as e:
         print(f"   speed optimisation: infeasible: {e}")
         res = dict(status="infeasible", message=str(e))
     print(f"   {ev.count} FMU runs asked for by the optimisation, {ev.executed} run (the rest "

@@ -1,5 +1,6 @@
-"""Surrogate-based optimisation of the mill (cosim.studies.mill_optimise) on the synthetic
-mill only: analytic responses with seed scatter, no DEM, no FMU.
+"""Surrogate-based optimisation of the mill (cosim.studies.optimise; its command line
+cosim.studies.mill_optimise) on the synthetic mill only: analytic responses with seed
+scatter, no DEM, no FMU.
 
 Reference values of the noise-free synthetic mill (``SyntheticMill.truth``, default design
 4 hammers, 3 mm, at 0.2 s): the specific energy has its unconstrained minimum at about
@@ -15,7 +16,8 @@ import pandas as pd
 import pytest
 from scipy.optimize import brentq
 
-from cosim.studies import mill_optimise as mo
+from cosim.studies import optimise as mo
+from cosim.studies.mill_optimise import main as cli_main
 
 
 # --------------------------------------------------------------------------- helpers
@@ -234,7 +236,7 @@ def test_infeasible_request_names_the_constraint_and_the_best_value(tmp_path):
 
 
 def test_cli_exit_code_3_when_infeasible(tmp_path, capsys):
-    rc = mo.main(["--synthetic", "--out", str(tmp_path), "--problems", "speed",
+    rc = cli_main(["--synthetic", "--out", str(tmp_path), "--problems", "speed",
                   "--eta-required", "0.95", "--power-limit", "800"])
     assert rc == 3
     assert "infeasible" in capsys.readouterr().err
@@ -331,7 +333,7 @@ def test_outputs_of_a_speed_problem(tmp_path):
 
 def test_cli_runs_all_problems_through_the_evaluate_seam(tmp_path, capsys):
     ev = Counting(mo.synthetic_evaluator())
-    rc = mo.main(["--out", str(tmp_path)], evaluate=ev)
+    rc = cli_main(["--out", str(tmp_path)], evaluate=ev)
     assert rc == 0
     out = capsys.readouterr().out
     total = int(out.strip().splitlines()[-1].split()[0])
@@ -340,7 +342,7 @@ def test_cli_runs_all_problems_through_the_evaluate_seam(tmp_path, capsys):
                  "pareto.csv", "pareto.png", "report.md"):
         assert (tmp_path / name).exists()
     # no evaluator, no --synthetic: the FMU; a speed outside its range is refused first
-    assert mo.main(["--out", str(tmp_path / "fmu"), "--rpm-max", "9000"]) == 2
+    assert cli_main(["--out", str(tmp_path / "fmu"), "--rpm-max", "9000"]) == 2
     assert not (tmp_path / "fmu" / "runs").exists()
 
 
