@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from model.engine.geometry_kernels import sphere_wall_contacts, to_body
+from model.engine.geometry_kernels import rotor_reach, sphere_wall_contacts, to_body
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
 from model.laws.parallel_bond import (SPIN_SERIES_MAX, bond_energy, bond_stresses, carry_half,
@@ -720,6 +720,9 @@ def wall_reach(pos, radius, active, margin, wall_type, wall_origin, wall_R, wall
                     rho = math.sqrt(bx * bx + by * by)
                     rc = wall_param[w, 0]
                     hit = abs(bz) <= wall_param[w, 1] + rr and rho > rc - rr and rho < rc + rr
+                elif t == 3:   # rotation-invariant about the rotor's axis (body y)
+                    reach, half = rotor_reach(wall_param[w])
+                    hit = abs(by) < half + rr and bx * bx + bz * bz < (reach + rr) * (reach + rr)
                 elif t == 2:
                     if margin <= grid_cell[w]:
                         hit = _mesh_cell_near(w, bx, by, bz, grid_lo, grid_cell, grid_dims,
@@ -795,15 +798,22 @@ def mesh_cell_near(cell_start, grid_dims, grid_off, is_mesh):
 
 
 @njit(cache=True)
-def walls_static(wall_origin, wall_R, wall_ref, static):
-    """static[w] = 1 where wall w has not moved since the last rebuild (culling applies)."""
+def walls_static(wall_type, wall_origin, wall_R, wall_ref, static):
+    """static[w] = 1 where wall w has not moved since the last rebuild (culling applies);
+    an analytic rotor (type 3) counts as static while it only turns about its own axis
+    (its culling is by distance from that axis; the axis may drift by round-off as the
+    turns are re-orthonormalised: 1e-9 rad tilts it by 1e-10 m at 0.1 m)."""
     for w in range(wall_origin.shape[0]):
         same = 1
         for k in range(3):
             if wall_origin[w, k] != wall_ref[w, k]:
                 same = 0
             for c in range(3):
-                if wall_R[w, k, c] != wall_ref[w, 3 + 3 * k + c]:
+                d = wall_R[w, k, c] - wall_ref[w, 3 + 3 * k + c]
+                if wall_type[w] == 3:
+                    if c == 1 and abs(d) > 1e-9:
+                        same = 0
+                elif d != 0.0:
                     same = 0
         static[w] = same
 
@@ -1270,7 +1280,7 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                 bti = np.zeros((nl, 3))
                 btj = np.zeros((nl, 3))
                 be = np.zeros(nl)
-        walls_static(wall_origin, wall_R, wall_ref, static)
+        walls_static(wall_type, wall_origin, wall_R, wall_ref, static)
         # health check every check_every steps and at the end of every call: a chunk
         # shorter than check_every (or its tail) was never checked, so a blown-up state
         # could pass as the next chunk's "last good" snapshot

@@ -134,7 +134,6 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
             return 0
         c = grid_off[w] + (iz * grid_dims[w, 1] + iy) * grid_dims[w, 0] + ix
         m = 0
-        maxc = buf.shape[0]
         r2_plane = r * r * (1.0 + 1e-9)
         for s in range(cell_start[c], cell_start[c + 1]):
             k = cell_tris[s]
@@ -160,42 +159,155 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
                 ux, uy, uz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
                 l = math.sqrt(ux * ux + uy * uy + uz * uz)
                 ux, uy, uz = ux / l, uy / l, uz / l
-            delta = r - d
-            nx, ny, nz = to_world_vec(R, ux, uy, uz)
-            merged = False
-            for a in range(m):
-                if buf[a, 1] * nx + buf[a, 2] * ny + buf[a, 3] * nz > 0.999:
-                    merged = True
-                    if delta > buf[a, 0]:
-                        m_idx = a
-                        wx, wy, wz = to_world_vec(R, qx, qy, qz)
-                        buf[m_idx, 0] = delta
-                        buf[m_idx, 1] = nx
-                        buf[m_idx, 2] = ny
-                        buf[m_idx, 3] = nz
-                        buf[m_idx, 4] = o[0] + wx
-                        buf[m_idx, 5] = o[1] + wy
-                        buf[m_idx, 6] = o[2] + wz
-                    break
-            if not merged and m < maxc:
-                wx, wy, wz = to_world_vec(R, qx, qy, qz)
-                buf[m, 0] = delta
-                buf[m, 1] = nx
-                buf[m, 2] = ny
-                buf[m, 3] = nz
-                buf[m, 4] = o[0] + wx
-                buf[m, 5] = o[1] + wy
-                buf[m, 6] = o[2] + wz
-                m += 1
-        # deepest contact first: it owns the tangential history slot
-        for a in range(1, m):
-            if buf[a, 0] > buf[0, 0]:
-                for q in range(7):
-                    tmp = buf[0, q]
-                    buf[0, q] = buf[a, q]
-                    buf[a, q] = tmp
+            m = _add_contact(buf, m, R, o, r - d, ux, uy, uz, qx, qy, qz)
+        _deepest_first(buf, m)
+        return m
+    if t == 3:  # analytic rotor (see rotor_contacts)
+        m = rotor_contacts(px, py, pz, r, R, o, wall_param[w], buf)
+        _deepest_first(buf, m)
         return m
     return 0
+
+
+@njit(cache=True, inline="always")
+def _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz):
+    """Add a contact (depth delta, body-frame normal u and contact point q) to buf[:m]:
+    merged into one with a near-parallel normal (the deepest kept), so a sphere on an edge
+    between two faces of one family counts once. Returns the new count."""
+    nx, ny, nz = to_world_vec(R, ux, uy, uz)
+    for a in range(m):
+        if buf[a, 1] * nx + buf[a, 2] * ny + buf[a, 3] * nz > 0.999:
+            if delta > buf[a, 0]:
+                wx, wy, wz = to_world_vec(R, qx, qy, qz)
+                buf[a, 0] = delta
+                buf[a, 1] = nx
+                buf[a, 2] = ny
+                buf[a, 3] = nz
+                buf[a, 4] = o[0] + wx
+                buf[a, 5] = o[1] + wy
+                buf[a, 6] = o[2] + wz
+            return m
+    if m < buf.shape[0]:
+        wx, wy, wz = to_world_vec(R, qx, qy, qz)
+        buf[m, 0] = delta
+        buf[m, 1] = nx
+        buf[m, 2] = ny
+        buf[m, 3] = nz
+        buf[m, 4] = o[0] + wx
+        buf[m, 5] = o[1] + wy
+        buf[m, 6] = o[2] + wz
+        m += 1
+    return m
+
+
+@njit(cache=True, inline="always")
+def _deepest_first(buf, m):
+    """The deepest contact first: it owns the tangential history slot."""
+    for a in range(1, m):
+        if buf[a, 0] > buf[0, 0]:
+            for q in range(7):
+                tmp = buf[0, q]
+                buf[0, q] = buf[a, q]
+                buf[a, q] = tmp
+
+
+@njit(cache=True, inline="always")
+def _clamp(x, lo, hi):
+    return lo if x < lo else (hi if x > hi else x)
+
+
+@njit(cache=True, inline="always")
+def solid_box_contact(x, y, z, x0, x1, hy, hz, r):
+    """Sphere (centre x, y, z, radius r) against the solid box [x0, x1] x [-hy, hy] x
+    [-hz, hz] in the box's frame: (delta, normal from the box to the centre, contact point
+    on the box's surface); delta <= 0: no contact. A centre inside the box is pushed out
+    through the nearest face (delta = r + its depth)."""
+    qx, qy, qz = _clamp(x, x0, x1), _clamp(y, -hy, hy), _clamp(z, -hz, hz)
+    dx, dy, dz = x - qx, y - qy, z - qz
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 > 0.0:
+        if d2 >= r * r:
+            return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        d = math.sqrt(d2)
+        return r - d, dx / d, dy / d, dz / d, qx, qy, qz
+    e, k = x - x0, 0       # inside: the nearest face
+    if x1 - x < e:
+        e, k = x1 - x, 1
+    if y + hy < e:
+        e, k = y + hy, 2
+    if hy - y < e:
+        e, k = hy - y, 3
+    if z + hz < e:
+        e, k = z + hz, 4
+    if hz - z < e:
+        e, k = hz - z, 5
+    if k == 0:
+        return r + e, -1.0, 0.0, 0.0, x0, y, z
+    if k == 1:
+        return r + e, 1.0, 0.0, 0.0, x1, y, z
+    if k == 2:
+        return r + e, 0.0, -1.0, 0.0, x, -hy, z
+    if k == 3:
+        return r + e, 0.0, 1.0, 0.0, x, hy, z
+    if k == 4:
+        return r + e, 0.0, 0.0, -1.0, x, y, -hz
+    return r + e, 0.0, 0.0, 1.0, x, y, hz
+
+
+@njit(cache=True, inline="always")
+def solid_cylinder_y_contact(x, y, z, rc, hw, r):
+    """Sphere against the solid cylinder rho = sqrt(x^2 + z^2) <= rc, |y| <= hw (flat caps):
+    as solid_box_contact."""
+    rho = math.sqrt(x * x + z * z)
+    if rho > rc or abs(y) > hw:
+        f = rc / rho if rho > rc else 1.0
+        qx, qy, qz = x * f, _clamp(y, -hw, hw), z * f
+        dx, dy, dz = x - qx, y - qy, z - qz
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 >= r * r:
+            return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        d = math.sqrt(d2)
+        return r - d, dx / d, dy / d, dz / d, qx, qy, qz
+    side, cap = rc - rho, hw - abs(y)
+    if side < cap and rho > 0.0:
+        return r + side, x / rho, 0.0, z / rho, x * rc / rho, y, z * rc / rho
+    sg = 1.0 if y >= 0.0 else -1.0
+    return r + cap, 0.0, sg, 0.0, x, sg * hw, z
+
+
+@njit(cache=True, inline="always")
+def rotor_reach(p):
+    """(radius from the shaft, half width) within which a rotor wall (param p) has surface."""
+    return max(p[0], math.sqrt(p[5] * p[5] + p[7] * p[7])), max(p[1], p[6])
+
+
+@njit(cache=True, inline="always")
+def rotor_contacts(px, py, pz, r, R, o, p, buf):
+    """Contacts of a sphere with an analytic rotor: a hub (solid cylinder about the body y
+    axis, radius p[0], half width p[1]) and p[2] hammers, solid boxes: hammer k's radial
+    axis at the angle p[3] + 2 pi k / p[2] from body x towards body z, from radius p[4] to
+    p[5], |y| <= p[6], tangential half thickness p[7]. Each solid contacts on its own (as
+    the parts of a merged mesh do), near-parallel normals merged. Returns the count."""
+    bx, by, bz = to_body(R, o, px, py, pz)
+    rr, hh = rotor_reach(p)
+    if abs(by) >= hh + r or bx * bx + bz * bz >= (rr + r) * (rr + r):
+        return 0
+    m = 0
+    delta, ux, uy, uz, qx, qy, qz = solid_cylinder_y_contact(bx, by, bz, p[0], p[1], r)
+    if delta > 0.0:
+        m = _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz)
+    nh = int(p[2])
+    for k in range(nh):
+        th = p[3] + 2.0 * math.pi * k / nh
+        c, s = math.cos(th), math.sin(th)
+        lx, lz = c * bx + s * bz, -s * bx + c * bz
+        if lx + r <= p[4] or lx - r >= p[5] or abs(lz) - r >= p[7]:
+            continue
+        delta, ux, uy, uz, qx, qy, qz = solid_box_contact(lx, by, lz, p[4], p[5], p[6], p[7], r)
+        if delta > 0.0:    # hammer frame -> body frame
+            m = _add_contact(buf, m, R, o, delta, c * ux - s * uz, uy, s * ux + c * uz,
+                             c * qx - s * qz, qy, s * qx + c * qz)
+    return m
 
 
 @njit(cache=True)

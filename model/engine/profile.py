@@ -90,7 +90,7 @@ def _profile(sim, nsteps):
             t3b = clock()
             acc["neighbour_rebuild"] += t3b - t3
             t3 = t3b
-        core.walls_static(sim.wall_origin, sim.wall_R, sim.wall_ref, static)
+        core.walls_static(sim.wall_type, sim.wall_origin, sim.wall_R, sim.wall_ref, static)
         core.pair_forces(dt, sim.pos, sim.vel, sim.omega, sim.force, sim.torque, sim.radius,
                          sim.mass, sim.inertia, sim.mat, sim.active, sim.pair_i, sim.pair_j,
                          sim.pair_hist, pf, pti, ptj, pe, E, G, C, MU, MUR, sim.track_energy,

@@ -29,7 +29,8 @@ CHECKPOINT_VERSION = 1
 # below this many active particles one thread is faster (parallel start-up costs more than
 # the work); the hammer mill at 1,114 elements runs 1.78x faster on 2 threads than on 1
 PARALLEL_MIN_PARTICLES = 1000
-WALL_PARAMS = 6  # per wall: plane normal | cylinder radius, half length, inside, opening
+WALL_PARAMS = 8  # per wall: plane normal | cylinder radius, half length, inside, opening |
+#                  rotor hub, hammers
 
 
 class SimulationUnstable(RuntimeError):
@@ -58,7 +59,7 @@ class BondParameters:
 @dataclass
 class Wall:
     name: str
-    kind: str  # plane | cylinder | mesh
+    kind: str  # plane | cylinder | mesh | rotor
     material: str
     index: int
     mesh: object = None
@@ -415,6 +416,49 @@ class Simulation:
             raise ParameterError(f"wall {name!r}: mesh vertices contain NaN or inf")
         body = v - np.asarray(origin, float)  # body frame = world frame shifted to origin at t = 0
         return self._add_wall(name, "mesh", 2, material, origin, np.eye(3), (), mesh=(body, f))
+
+    def add_rotor(self, name, hub_radius_m, hub_width_m, hammer_count, first_hammer_rad,
+                  hammer_inner_radius_m, hammer_outer_radius_m, hammer_width_m,
+                  hammer_thickness_m, material, origin=(0.0, 0.0, 0.0), axis=(0.0, 1.0, 0.0),
+                  mesh=None):
+        """Analytic hammer rotor: a hub (solid cylinder about ``axis`` through ``origin``,
+        flat ends) and ``hammer_count`` equally spaced rectangular hammers (solid boxes
+        from ``hammer_inner_radius_m`` to ``hammer_outer_radius_m`` from the axis,
+        ``hammer_width_m`` along it, ``hammer_thickness_m`` across), the first at
+        ``first_hammer_rad`` from the body x axis; it turns rigidly about ``origin``
+        (set_wall_motion). Each solid contacts on its own, as the parts of a merged mesh
+        do; the contact search costs a few solids per particle instead of a search over
+        triangles, and particles farther from the axis than its reach are culled at each
+        neighbour rebuild however it turns. ``mesh`` (world coordinates at t = 0): its
+        surface for pictures (VTK), not used for contacts."""
+        positive(f"{name}.hub_radius_m", hub_radius_m, "m")
+        positive(f"{name}.hub_width_m", hub_width_m, "m")
+        if int(hammer_count) != hammer_count or not 0 <= hammer_count <= 64:
+            raise ParameterError(f"{name}.hammer_count = {hammer_count!r} must be an integer "
+                                 f"in [0, 64]")
+        positive(f"{name}.hammer_outer_radius_m", hammer_outer_radius_m, "m")
+        check_range(f"{name}.hammer_inner_radius_m", hammer_inner_radius_m, 0.0,
+                    hammer_outer_radius_m, hi_open=True, unit="m")
+        positive(f"{name}.hammer_width_m", hammer_width_m, "m")
+        positive(f"{name}.hammer_thickness_m", hammer_thickness_m, "m")
+        y = np.asarray(axis, float)
+        if y.shape != (3,) or not np.all(np.isfinite(y)) or np.linalg.norm(y) == 0:
+            raise ParameterError(f"wall {name!r}: axis must be a non-zero 3-vector")
+        y = y / np.linalg.norm(y)          # body y: the axis; body x: world x across it
+        x = np.array([1.0, 0.0, 0.0]) - y[0] * y
+        if np.linalg.norm(x) < 1e-6:
+            x = np.array([0.0, 0.0, 1.0]) - y[2] * y
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, y, np.cross(x, y)])
+        vis = None
+        if mesh is not None:
+            v = np.asarray(mesh.vertices, float) - np.asarray(origin, float)
+            vis = (v @ R, np.asarray(mesh.faces, np.int64))
+        return self._add_wall(name, "rotor", 3, material, origin, R,
+                              (hub_radius_m, 0.5 * hub_width_m, float(hammer_count),
+                               float(first_hammer_rad), hammer_inner_radius_m,
+                               hammer_outer_radius_m, 0.5 * hammer_width_m,
+                               0.5 * hammer_thickness_m), mesh=vis)
 
     def wall(self, name):
         for w in self.walls:
@@ -898,7 +942,7 @@ class Simulation:
         self._capture_arrays()
         arrays = {k: getattr(self, k) for k in self._STATE + self._STATIC}
         for w in self.walls:
-            if w.kind == "mesh":
+            if w.mesh is not None:   # meshes, and a rotor's picture
                 arrays[f"mesh_{w.index}_vertices"] = w.mesh[0]
                 arrays[f"mesh_{w.index}_faces"] = w.mesh[1]
         meta = dict(version=CHECKPOINT_VERSION, time_s=self.time_s, step=self.step,
@@ -938,12 +982,12 @@ class Simulation:
             if k in ("wall_near", "wall_ref", "captured_step", "capture_zone") and k not in z.files:
                 continue  # written before wall culling / capture zones: made on loading
             setattr(sim, k, np.array(z[k]))
-        if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings
+        if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings, rotors
             sim.wall_param = np.pad(sim.wall_param, ((0, 0), (0, WALL_PARAMS - sim.wall_param.shape[1])))
         sim.walls = []
         for k, w in enumerate(meta["walls"]):
             mesh = (np.array(z[f"mesh_{k}_vertices"]), np.array(z[f"mesh_{k}_faces"])) \
-                if w["kind"] == "mesh" else None
+                if f"mesh_{k}_vertices" in z.files else None
             sim.walls.append(Wall(w["name"], w["kind"], w["material"], k, mesh))
         sim.time_s, sim.step, sim.rebuilds, sim.dt = meta["time_s"], meta["step"], meta["rebuilds"], meta["dt"]
         sim._captured_taken = int(meta.get("captured_taken", -1))
@@ -966,8 +1010,11 @@ class Simulation:
         self._prepared = True
 
     def mesh_world_vertices(self, name):
-        """Current world coordinates of a mesh wall's vertices, and its faces."""
+        """Current world coordinates of a mesh wall's vertices (or an analytic rotor's
+        picture), and its faces."""
         w = self.wall(name)
+        if w.mesh is None:
+            raise ParameterError(f"wall {name!r} ({w.kind}) has no mesh")
         v, f = w.mesh
         return v @ self.wall_R[w.index].T + self.wall_origin[w.index], f
 

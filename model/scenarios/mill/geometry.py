@@ -424,6 +424,8 @@ class MillParts:
     chute_top_m: float = 0.0                 # height of the lid above the shaft axis
     flap_mesh: TriMesh | None = None         # the flap across the chute (for pictures)
     flap_z_m: float = 0.0                    # its height: a one-way plane there
+    rotor_solids: dict | None = None         # the generated rotor as solids (hub, hammers):
+    #                                          add_rotor's arguments; None for an STL rotor
     warnings: list = field(default_factory=list)
 
     def in_chute(self, pos, radius=0.0):
@@ -455,8 +457,10 @@ class MillParts:
             v -= abs(self.teeth_mesh.volume())
         return v
 
-    def add_walls(self, sim, material="steel"):
-        """Add the walls to a Simulation; returns the rotor wall's name."""
+    def add_walls(self, sim, material="steel", analytic_rotor=True):
+        """Add the walls to a Simulation; returns the rotor wall's name. The generated rotor
+        is an analytic wall (hub cylinder and hammer boxes, ``Simulation.add_rotor``) unless
+        ``analytic_rotor`` is False; an STL rotor is always its mesh."""
         if self.chamber_mesh is None:
             sim.add_cylinder("chamber", (0.0, 0.0, 0.0), SHAFT_AXIS, self.chamber_radius_m,
                              math.inf, inside=True, material=material,
@@ -477,7 +481,10 @@ class MillParts:
             sim.add_mesh("toothed_ring", self.teeth_mesh, material)
         if self.screen_mesh is not None:
             sim.add_mesh("screen", self.screen_mesh, material)
-        sim.add_mesh("rotor", self.rotor_mesh, material, origin=(0.0, 0.0, 0.0))
+        if analytic_rotor and self.rotor_solids is not None:
+            sim.add_rotor("rotor", material=material, mesh=self.rotor_mesh, **self.rotor_solids)
+        else:
+            sim.add_mesh("rotor", self.rotor_mesh, material, origin=(0.0, 0.0, 0.0))
         return "rotor"
 
     def outside(self, pos):
@@ -570,6 +577,7 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
         R = geom.chamber_radius_m
         hw = 0.5 * c.width_m
     # rotor
+    solids = None
     if ro.stl:
         rotor = _read_part(ro, "rotor", geom.base_dir)
         rotor.name = "rotor"
@@ -586,6 +594,12 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
                          edge, f"hammer_{k}")
             parts.append(b.transformed(rotation_about_y(th)))
         rotor = _merge(parts, "rotor")
+        solids = dict(hub_radius_m=geom.hub_radius_m, hub_width_m=ro.hub_width_m,
+                      hammer_count=int(ro.hammer_count),
+                      first_hammer_rad=math.radians(ro.first_hammer_deg),
+                      hammer_inner_radius_m=geom.hub_radius_m - embed,
+                      hammer_outer_radius_m=geom.tip_radius_m,
+                      hammer_width_m=ro.hammer_width_m, hammer_thickness_m=ro.hammer_thickness_m)
     rlo, rhi = rotor.bounds()
     rmin, rmax = radial_extent(rotor)
     yr = (rlo[1], rhi[1])
@@ -674,7 +688,8 @@ def build_parts(geom: MillGeometry, element_radius_m: float, mesh_edge_m: float 
                       screen_half_span_rad=math.radians(0.5 * sc.span_deg),
                       inlet_center_m=inlet, rotor_min_radius_m=rmin, rotor_max_radius_m=rmax,
                       teeth_min_radius_m=tmin, wall_min_radius_m=wall_min,
-                      teeth_inside_volume_m3=teeth_inside, warnings=warns + notes, **chute)
+                      teeth_inside_volume_m3=teeth_inside, rotor_solids=solids,
+                      warnings=warns + notes, **chute)
     return parts
 
 

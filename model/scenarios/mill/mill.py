@@ -104,7 +104,7 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
                                     density_kg_m3=rhos[q])
             sim.bond_touching(gap, bp, indices=idx)
             self.seg_range.append((int(idx[0]), int(idx[-1]) + 1))
-        self.rotor_name = parts.add_walls(sim, "steel")
+        self.rotor_name = parts.add_walls(sim, "steel", analytic_rotor=bool(s.analytic_rotor))
         self.rotor_index = sim.wall(self.rotor_name).index
         v_imp = max(2 * v_tip_max, 1.0)
         sim.bond_fraction = float(s.time_step_fraction)

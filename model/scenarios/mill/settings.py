@@ -52,6 +52,8 @@ class MillSettings:
                                          # the engine after the step that brings them to it
                                          # (long engine calls); False: checked between short
                                          # calls (always so for fines, larger powder, STL screens)
+    analytic_rotor: bool = True          # the generated rotor as solids (hub cylinder, hammer
+                                         # boxes); False: its triangle mesh (an STL rotor always)
     screen_model: str = "fragments"      # fragments: small fragments pass whole (former);
                                          # fines: only sub-aperture fines pass (fines.py)
     fines_law_file: str = None           # None: model/parameters/fines_law.json
@@ -157,6 +159,8 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     if int(n) != n or not 1 <= n <= 1000:
         raise ParameterError(f"powder_max_elements = {n!r} must be an integer in [1, 1000]")
     check_range("screen_capture_ratio", s.screen_capture_ratio, 0.0, 2.0, lo_open=True)
+    if s.analytic_rotor not in (True, False):
+        raise ParameterError(f"analytic_rotor = {s.analytic_rotor!r}; allowed: true, false")
     if s.screen_model not in ("fragments", "fines"):
         raise ParameterError(f"screen_model = {s.screen_model!r}; allowed: 'fragments', 'fines'")
     check_range("fines_mass_floor", s.fines_mass_floor, 0.0, 1.0, lo_open=True, hi_open=True)
