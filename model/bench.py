@@ -11,8 +11,8 @@ Cases
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
 - mill: the hammer mill at its default resolution; prints the real-time factor and the
   step's profile (microseconds per kernel, ``model.engine.profile``).
-- mill_mesh_rotor: the same with the rotor as its triangle mesh (``analytic_rotor=False``,
-  as before the analytic rotor), measured in the same run for the side-by-side comparison.
+- mill_analytic_rotor: the same with the rotor as analytic solids (``analytic_rotor=True``,
+  opt-in), for a side-by-side comparison with ``mill`` (``--cases mill,mill_analytic_rotor``).
 - mill_former: the same with the former settings (time-step share 0.15, no inertia
   scaling, no wall culling, the screen checked between short engine calls), measured in
   the same run for the side-by-side comparison.
@@ -60,7 +60,7 @@ FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0,  # bef
                    screen_in_engine=False)
 
 
-def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, mesh_rotor=False):
+def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=False):
     """Hammer mill at the default resolution (model.scenarios.mill): the study's batch
     of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
     (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
@@ -70,7 +70,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, mesh_rotor=F
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1,
-                                             analytic_rotor=not mesh_rotor,
+                                             analytic_rotor=analytic_rotor,
                                              **(FORMER_MILL if former else {})))
     sim = mill.sim
     if former:
@@ -97,7 +97,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, mesh_rotor=F
     print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (in run_steps "
           f"{inside_us:.1f}, outside it: feed, screen, snapshots, Python {step_us - inside_us:.1f}; "
           f"{calls} engine calls)", file=sys.stderr, flush=True)
-    case = "mill_former" if former else ("mill_mesh_rotor" if mesh_rotor else "mill")
+    case = "mill_former" if former else ("mill_analytic_rotor" if analytic_rotor else "mill")
     return dict(case=case, particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
@@ -133,9 +133,9 @@ def bench_case(case, threads, steps=2000, warmup=200):
     numba.set_num_threads(threads)
     if case == "mill_reduced":
         return _mill_reduced_case()
-    if case in ("mill", "mill_former", "mill_mesh_rotor"):
+    if case in ("mill", "mill_former", "mill_analytic_rotor"):
         return _mill_case(threads, former=case == "mill_former",
-                          mesh_rotor=case == "mill_mesh_rotor")
+                          analytic_rotor=case == "mill_analytic_rotor")
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
@@ -162,7 +162,7 @@ def bench_case(case, threads, steps=2000, warmup=200):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.bench")
     ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill,"
-                                       "mill_mesh_rotor,mill_former,mill_reduced")
+                                       "mill_former,mill_reduced")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)

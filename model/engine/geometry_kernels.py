@@ -286,8 +286,10 @@ def rotor_contacts(px, py, pz, r, R, o, p, buf):
     """Contacts of a sphere with an analytic rotor: a hub (solid cylinder about the body y
     axis, radius p[0], half width p[1]) and p[2] hammers, solid boxes: hammer k's radial
     axis at the angle p[3] + 2 pi k / p[2] from body x towards body z, from radius p[4] to
-    p[5], |y| <= p[6], tangential half thickness p[7]. Each solid contacts on its own (as
-    the parts of a merged mesh do), near-parallel normals merged. Returns the count."""
+    p[5], |y| <= p[6], tangential half thickness p[7]; p[8], p[9]: cos and sin of p[3],
+    p[10], p[11]: of 2 pi / p[2] (the hammers' frames by rotation, no trigonometry per
+    particle). Each solid contacts on its own (as the parts of a merged mesh do),
+    near-parallel normals merged. Returns the count."""
     bx, by, bz = to_body(R, o, px, py, pz)
     rr, hh = rotor_reach(p)
     if abs(by) >= hh + r or bx * bx + bz * bz >= (rr + r) * (rr + r):
@@ -297,9 +299,10 @@ def rotor_contacts(px, py, pz, r, R, o, p, buf):
     if delta > 0.0:
         m = _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz)
     nh = int(p[2])
+    c, s = p[8], p[9]
     for k in range(nh):
-        th = p[3] + 2.0 * math.pi * k / nh
-        c, s = math.cos(th), math.sin(th)
+        if k > 0:
+            c, s = c * p[10] - s * p[11], s * p[10] + c * p[11]
         lx, lz = c * bx + s * bz, -s * bx + c * bz
         if lx + r <= p[4] or lx - r >= p[5] or abs(lz) - r >= p[7]:
             continue

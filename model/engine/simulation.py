@@ -29,8 +29,8 @@ CHECKPOINT_VERSION = 1
 # below this many active particles one thread is faster (parallel start-up costs more than
 # the work); the hammer mill at 1,114 elements runs 1.78x faster on 2 threads than on 1
 PARALLEL_MIN_PARTICLES = 1000
-WALL_PARAMS = 8  # per wall: plane normal | cylinder radius, half length, inside, opening |
-#                  rotor hub, hammers
+WALL_PARAMS = 12  # per wall: plane normal | cylinder radius, half length, inside, opening |
+#                   rotor hub, hammers and their angles' cos, sin
 
 
 class SimulationUnstable(RuntimeError):
@@ -458,7 +458,10 @@ class Simulation:
                               (hub_radius_m, 0.5 * hub_width_m, float(hammer_count),
                                float(first_hammer_rad), hammer_inner_radius_m,
                                hammer_outer_radius_m, 0.5 * hammer_width_m,
-                               0.5 * hammer_thickness_m), mesh=vis)
+                               0.5 * hammer_thickness_m, math.cos(first_hammer_rad),
+                               math.sin(first_hammer_rad),
+                               math.cos(2 * math.pi / max(1, hammer_count)),
+                               math.sin(2 * math.pi / max(1, hammer_count))), mesh=vis)
 
     def wall(self, name):
         for w in self.walls:

@@ -457,10 +457,10 @@ class MillParts:
             v -= abs(self.teeth_mesh.volume())
         return v
 
-    def add_walls(self, sim, material="steel", analytic_rotor=True):
-        """Add the walls to a Simulation; returns the rotor wall's name. The generated rotor
-        is an analytic wall (hub cylinder and hammer boxes, ``Simulation.add_rotor``) unless
-        ``analytic_rotor`` is False; an STL rotor is always its mesh."""
+    def add_walls(self, sim, material="steel", analytic_rotor=False):
+        """Add the walls to a Simulation; returns the rotor wall's name. With
+        ``analytic_rotor`` the generated rotor is an analytic wall (hub cylinder and hammer
+        boxes, ``Simulation.add_rotor``), else its mesh; an STL rotor is always its mesh."""
         if self.chamber_mesh is None:
             sim.add_cylinder("chamber", (0.0, 0.0, 0.0), SHAFT_AXIS, self.chamber_radius_m,
                              math.inf, inside=True, material=material,

@@ -52,8 +52,9 @@ class MillSettings:
                                          # the engine after the step that brings them to it
                                          # (long engine calls); False: checked between short
                                          # calls (always so for fines, larger powder, STL screens)
-    analytic_rotor: bool = True          # the generated rotor as solids (hub cylinder, hammer
-                                         # boxes); False: its triangle mesh (an STL rotor always)
+    analytic_rotor: bool = False         # True: the generated rotor as solids (hub cylinder,
+                                         # hammer boxes); False: its triangle mesh (an STL
+                                         # rotor always is); see README "Walls"
     screen_model: str = "fragments"      # fragments: small fragments pass whole (former);
                                          # fines: only sub-aperture fines pass (fines.py)
     fines_law_file: str = None           # None: model/parameters/fines_law.json

@@ -38,10 +38,10 @@ def _tangential(deg):  # direction of the hammers' motion at angle deg (rotation
     return np.array([math.sin(t), 0.0, -math.cos(t)])
 
 
-@pytest.mark.parametrize("flap", [True, False])
-def test_elements_fired_at_every_wall_part_stay_inside(flap):
+@pytest.mark.parametrize("flap, analytic_rotor", [(True, False), (False, False), (True, True)])
+def test_elements_fired_at_every_wall_part_stay_inside(flap, analytic_rotor):
     """With the feed chute's flap (a one-way wall) the shots up the chute stop under it;
-    without it they reach the lid."""
+    without it they reach the lid. The rotor as its mesh and as analytic solids."""
     parts = build_parts(load_mill_geometry(inlet__flap=flap), R_EL)
     g = parts.geometry
     omega = RPM * 2 * math.pi / 60
@@ -79,7 +79,9 @@ def test_elements_fired_at_every_wall_part_stay_inside(flap):
         shots.append((f"hammer face {k}", _polar(0.070, deg, 0.005 * (k - 2)), np.zeros(3)))
         deg2 = g.rotor.first_hammer_deg + 90.0 * k - 25.0
         shots.append((f"hammer head-on {k}", _polar(0.060, deg2, -0.01), -v * _tangential(deg2)))
-        shots.append((f"hammer tip {k}", _polar(0.0775, deg, 0.0), np.zeros(3)))
+        # the tip's shot nearer the hammer than the face's: struck before the face's
+        # element (struck first) can knock it into the tip clearance, out of reach
+        shots.append((f"hammer tip {k}", _polar(0.0775, deg + 6.0, 0.0), np.zeros(3)))
     names = [s[0] for s in shots]
     pos = np.array([s[1] for s in shots])
     vel = np.array([s[2] for s in shots])
@@ -88,7 +90,8 @@ def test_elements_fired_at_every_wall_part_stay_inside(flap):
     sim = Simulation(root.material_table(), gravity=(0, 0, -9.81))
     rho = float(root.specimen["bulk_density_kg_m3"]) / float(root.specimen["solid_fraction"])
     sim.add_particles(pos, R_EL, "astragalus", density_kg_m3=rho, velocities=vel)
-    rotor = parts.add_walls(sim, "steel")
+    rotor = parts.add_walls(sim, "steel", analytic_rotor=analytic_rotor)
+    assert sim.wall(rotor).kind == ("rotor" if analytic_rotor else "mesh")
     sim.set_wall_motion(rotor, angular_velocity_rad_s=(0.0, omega, 0.0))
     assert not parts.outside(sim.pos).any()
     assert not parts.inside_solids(sim.pos).any()
