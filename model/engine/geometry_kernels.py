@@ -170,6 +170,19 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
 
 
 @njit(cache=True, inline="always")
+def _set_contact(buf, a, R, o, delta, nx, ny, nz, qx, qy, qz):
+    """buf[a] = (delta, world normal n, world contact point of body-frame q)."""
+    wx, wy, wz = to_world_vec(R, qx, qy, qz)
+    buf[a, 0] = delta
+    buf[a, 1] = nx
+    buf[a, 2] = ny
+    buf[a, 3] = nz
+    buf[a, 4] = o[0] + wx
+    buf[a, 5] = o[1] + wy
+    buf[a, 6] = o[2] + wz
+
+
+@njit(cache=True, inline="always")
 def _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz):
     """Add a contact (depth delta, body-frame normal u and contact point q) to buf[:m]:
     merged into one with a near-parallel normal (the deepest kept), so a sphere on an edge
@@ -178,24 +191,10 @@ def _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz):
     for a in range(m):
         if buf[a, 1] * nx + buf[a, 2] * ny + buf[a, 3] * nz > 0.999:
             if delta > buf[a, 0]:
-                wx, wy, wz = to_world_vec(R, qx, qy, qz)
-                buf[a, 0] = delta
-                buf[a, 1] = nx
-                buf[a, 2] = ny
-                buf[a, 3] = nz
-                buf[a, 4] = o[0] + wx
-                buf[a, 5] = o[1] + wy
-                buf[a, 6] = o[2] + wz
+                _set_contact(buf, a, R, o, delta, nx, ny, nz, qx, qy, qz)
             return m
     if m < buf.shape[0]:
-        wx, wy, wz = to_world_vec(R, qx, qy, qz)
-        buf[m, 0] = delta
-        buf[m, 1] = nx
-        buf[m, 2] = ny
-        buf[m, 3] = nz
-        buf[m, 4] = o[0] + wx
-        buf[m, 5] = o[1] + wy
-        buf[m, 6] = o[2] + wz
+        _set_contact(buf, m, R, o, delta, nx, ny, nz, qx, qy, qz)
         m += 1
     return m
 
