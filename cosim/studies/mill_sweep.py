@@ -477,6 +477,7 @@ def _fmu_parameters():
 
 
 _PARAMETER_NAMES = {p[0] for p in _fmu_parameters()}
+_PARAMETER_TYPES = {p[0]: p[1] for p in _fmu_parameters()}
 
 
 def write_rows(rows, path):
@@ -582,8 +583,9 @@ def _param_arg(items):
         if name not in _PARAMETER_NAMES:
             raise ValueError(f"--param {name}: unknown FMU parameter; allowed: "
                              f"{sorted(_PARAMETER_NAMES)}")
-        conv = int if name in ("hammer_count", "packing_seed", "threads", "segment_pool") else float
-        out[name] = [conv(float(v)) if conv is int else conv(v) for v in vals.split(",")]
+        typ = _PARAMETER_TYPES[name]
+        conv = {"Integer": lambda v: int(float(v)), "Real": float, "String": str}[typ]
+        out[name] = [conv(v) for v in vals.split(",")]
     return out
 
 

@@ -95,3 +95,15 @@ def test_sweep_through_the_fmu_resumes_and_matches_the_direct_run(fmu_path, tmp_
         j = [k for k in range(2) if d["hammer_count"][k] == hc][0]
         for name in ("breakage_rate", "energy_J", "mean_power_W", "fed_mass_kg", "intact_bond_fraction"):
             assert d[name][j] == rows[name][i], name
+
+
+def test_param_values_take_the_fmu_parameters_types():
+    """--param values are read as the FMU declares them: strings stay strings (a string
+    parameter such as screen_model used to be refused as "could not convert to float")."""
+    from cosim.studies.mill_sweep import _param_arg
+    got = _param_arg(["screen_model=fragments,fines", "hammer_count=4,6", "tip_clearance_m=0.003"])
+    assert got == {"screen_model": ["fragments", "fines"], "hammer_count": [4, 6],
+                   "tip_clearance_m": [0.003]}
+    assert isinstance(got["hammer_count"][0], int)
+    with pytest.raises(ValueError, match="unknown FMU parameter"):
+        _param_arg(["rotor_colour=red"])
