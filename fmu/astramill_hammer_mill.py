@@ -152,9 +152,6 @@ PARAMETERS = [
      "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
      "rotational time-step limit); 0: automatic, rotation limits the step no more than "
      "translation; 1: none; otherwise at least 1"),
-    ("rotational_inertia_scope", "String", "", None, None, "all",
-     "which elements rotational_inertia_scale applies to: 'all', or 'bonded' (an element "
-     "gets its own inertia back when its last intact bond breaks)"),
 ]
 GEOMETRY_KEYS = {"hammer_count": "rotor.hammer_count", "hammer_length_m": "rotor.hammer_length_m",
                  "tip_clearance_m": "rotor.tip_clearance_m", "chamber_width_m": "chamber.width_m",
@@ -514,8 +511,7 @@ def build_mill(values, log=None):
                      time_step_fraction=float(v["time_step_fraction"]),
                      screen_model=str(v.get("screen_model") or "fragments"),
                      rotational_inertia_scale=(float(v["rotational_inertia_scale"])
-                                               if float(v["rotational_inertia_scale"]) > 0 else "auto"),
-                     rotational_inertia_scope=str(v.get("rotational_inertia_scope") or "all"))
+                                               if float(v["rotational_inertia_scale"]) > 0 else "auto"))
     return HammerMill(root, s, log=log)
 
 

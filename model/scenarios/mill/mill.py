@@ -24,9 +24,6 @@ from model.validation import ParameterError, check_range
 
 #: most steps in one engine call when the engine takes out what reaches the screen
 LONG_CALL_STEPS = 1000
-# rotational_inertia_scope "bonded": an element freed of its last bond gets its own inertia
-# back at the end of the engine call, so calls are at most this many steps long
-INERTIA_RELEASE_STEPS = 20
 
 
 class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
@@ -121,9 +118,6 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
             self.inertia_scale = float(s.rotational_inertia_scale)
         if self.inertia_scale != 1.0:
             sim.scale_rotational_inertia(self.inertia_scale)
-        # elements whose inertia is scaled now (scope "bonded": until their last bond breaks)
-        self.inertia_scaled = (np.ones(sim.n_particles, bool) if s.rotational_inertia_scope == "bonded"
-                               and self.inertia_scale != 1.0 else None)
         self.dt = sim.set_time_step(s.dt_s, impact_speed_m_s=v_imp)
         self.stable = sim.stable_time_step(v_imp)
         sim.wall_torque(self.rotor_name)  # prepare (neighbour skin from the element radius)
@@ -188,8 +182,6 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
             # whole steps to the step nearest to until_s (at most dt/2 off; the loop's
             # condition makes it at least one)
             k = max(1, min(self._call_steps(chunk), int(round((until_s - sim.time_s) / self.dt))))
-            if self.inertia_scaled is not None:
-                k = min(k, INERTIA_RELEASE_STEPS)
             t_mid = sim.time_s + 0.5 * k * self.dt
             self.omega = self.rpm(t_mid) * 2 * math.pi / 60
             sim.set_wall_motion(self.rotor_name, angular_velocity_rad_s=self.omega * self.axis)
@@ -197,8 +189,6 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
             L0 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
             sim.run(k, chunk_steps=k)
             L1 = float(sim.wall_angular_impulse(self.rotor_name) @ self.axis)
-            if self.inertia_scaled is not None:
-                self._release_inertia()
             work = self.omega * (L0 - L1)
             self.energy_J += work + self.power_loss_W(self.omega) * k * self.dt
             if getattr(self, "fines_on", False):
@@ -207,27 +197,6 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
                 self._discharge()
             if bar is not None:
                 bar.update(k * self.dt)
-
-    def _release_inertia(self):
-        """Scope "bonded": elements in the chamber with no intact bond left get their own
-        moment of inertia back (their spin is kept; the rotational energy given up, a
-        fraction 1 - 1/scale of theirs, is booked as ``inertia_release_J``)."""
-        sim = self.sim
-        n = sim.n_particles
-        live = sim.bond_intact != 0
-        held = (np.bincount(sim.bond_i[live], minlength=n)
-                + np.bincount(sim.bond_j[live], minlength=n))
-        free = self.inertia_scaled & (sim.active != 0) & (held == 0)
-        if not free.any():
-            return
-        f = self.inertia_scale
-        w2 = np.einsum("ij,ij->i", sim.omega[free], sim.omega[free])
-        self.inertia_release_J = getattr(self, "inertia_release_J", 0.0) + float(
-            0.5 * (1.0 - 1.0 / f) * np.sum(sim.inertia[free] * w2))
-        sim.inertia[free] /= f
-        if getattr(self, "fines_on", False):
-            self.inertia_fed[free] /= f
-        self.inertia_scaled[free] = False
 
     def _call_steps(self, chunk):
         """Steps in the next engine call: ``chunk`` (short enough that no element crosses

@@ -71,9 +71,6 @@ class MillSettings:
     time_step_fraction: float = 0.3      # share of the bonds' Verlet limit 2/omega in dt (README,
                                          # "Mill speed": within the seed scatter of 0.15, 2x fewer steps)
     rotational_inertia_scale: object = 1.0  # >= 1, or "auto": rotation's limit = translation's
-    rotational_inertia_scope: str = "all"  # all: every element keeps the scaled inertia;
-                                         # bonded: an element gets its own inertia back when
-                                         # its last intact bond breaks (README "Mill speed")
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
     threads: int = None                  # None: the engine's choice (1 below 1000 particles)
     progress: bool = False
@@ -178,9 +175,6 @@ def check_settings(s: MillSettings, geom: MillGeometry):
         if not ok:
             raise ParameterError(f"rotational_inertia_scale = {s.rotational_inertia_scale!r}: allowed "
                                  "'auto' or a number in [1, inf)")
-    if s.rotational_inertia_scope not in ("all", "bonded"):
-        raise ParameterError(f"rotational_inertia_scope = {s.rotational_inertia_scope!r}; "
-                             "allowed: 'all', 'bonded'")
     if s.resolution_correction not in ("auto", "none", "require"):
         raise ParameterError(f"resolution_correction = {s.resolution_correction!r}; allowed: "
                              f"'auto', 'none', 'require'")
