@@ -6,6 +6,15 @@ import numpy as np
 from numba import njit
 
 
+# mesh contacts: a contact whose normal is within this cosine of its triangle's face normal
+# is a face contact (its closest point inside the triangle; round-off leaves ~1e-16 of it),
+# else an edge or vertex contact; one less than HIDDEN_TOL x radius in front of a deeper
+# contact's tangent plane is hidden by it (_add_mesh_contact; STL vertices in single
+# precision are coplanar to ~1e-8 m, 1e-3 x 1.5 mm is 1.5e-6 m)
+FACE_COS = 1.0 - 1e-9
+HIDDEN_TOL = 1e-3
+
+
 @njit(cache=True, inline="always")
 def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point of triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5)."""
@@ -134,6 +143,7 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
             return 0
         c = grid_off[w] + (iz * grid_dims[w, 1] + iy) * grid_dims[w, 0] + ix
         m = 0
+        feat = 0  # bit a set: buf[a] is an edge or vertex contact (see _add_mesh_contact)
         r2_plane = r * r * (1.0 + 1e-9)
         for s in range(cell_start[c], cell_start[c + 1]):
             k = cell_tris[s]
@@ -153,13 +163,18 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
             d = math.sqrt(d2)
             if d > 1e-12 * r:
                 ux, uy, uz = dx / d, dy / d, dz / d
+                # a face contact has its normal along the face's (closest point inside the
+                # triangle); else the closest point is on an edge or a vertex
+                is_feat = abs(ux * tri[k, 3, 0] + uy * tri[k, 3, 1] + uz * tri[k, 3, 2]) < FACE_COS
             else:  # centre on the triangle: use the face normal
+                is_feat = False
                 e1x, e1y, e1z = tri[k, 1, 0] - tri[k, 0, 0], tri[k, 1, 1] - tri[k, 0, 1], tri[k, 1, 2] - tri[k, 0, 2]
                 e2x, e2y, e2z = tri[k, 2, 0] - tri[k, 0, 0], tri[k, 2, 1] - tri[k, 0, 1], tri[k, 2, 2] - tri[k, 0, 2]
                 ux, uy, uz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
                 l = math.sqrt(ux * ux + uy * uy + uz * uz)
                 ux, uy, uz = ux / l, uy / l, uz / l
-            m = _add_contact(buf, m, R, o, r - d, ux, uy, uz, qx, qy, qz)
+            m, feat = _add_mesh_contact(buf, m, feat, R, o, r - d, ux, uy, uz, qx, qy, qz,
+                                        is_feat, HIDDEN_TOL * r)
         _deepest_first(buf, m)
         return m
     if t == 3:  # analytic rotor (see rotor_contacts)
@@ -187,16 +202,77 @@ def _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz):
     """Add a contact (depth delta, body-frame normal u and contact point q) to buf[:m]:
     merged into one with a near-parallel normal (the deepest kept), so a sphere on an edge
     between two faces of one family counts once. Returns the new count."""
+    m, _ = _add_mesh_contact(buf, m, 0, R, o, delta, ux, uy, uz, qx, qy, qz, False, 0.0)
+    return m
+
+
+@njit(cache=True, inline="always")
+def _add_mesh_contact(buf, m, feat, R, o, delta, ux, uy, uz, qx, qy, qz, is_feat, tol):
+    """``_add_contact`` for a mesh: ``feat`` is the bit mask of the rows of buf that are
+    edge or vertex contacts, ``is_feat`` says whether the new one is. Returns (count, mask).
+
+    An edge or vertex contact is *hidden* by a contact at least as deep when its point lies
+    behind that contact's tangent plane (the plane through its point q_f, normal n_f, that
+    the sphere touches), or less than ``tol`` in front of it. A convex surface lies wholly
+    behind that plane, so such a point is no contact of its own: the boundary of a face seen
+    from a neighbouring triangle (a flat surface cut into triangles, or one folded at a
+    ridge or into a valley), or the points of a ridge or corner farther than its closest
+    point, as the triangles along it give them. Kept, they added second, tilted contacts
+    wherever a sphere reached over an edge between triangles (up to twice the force, README
+    "Walls"). A hidden contact is not added, and the edge and vertex contacts the new one
+    hides are removed, so buf never holds one; one in front of every deeper contact's plane
+    (a step's edge beside the floor it rises from, a ridge the centre is beyond) stays, as
+    face contacts always do. When buf is full, a face contact takes the place of the
+    shallowest edge or vertex contact, else any contact that of a shallower one of its kind."""
     nx, ny, nz = to_world_vec(R, ux, uy, uz)
+    if is_feat or feat != 0:
+        wx, wy, wz = to_world_vec(R, qx, qy, qz)
+        wx += o[0]
+        wy += o[1]
+        wz += o[2]
+        if is_feat:
+            for a in range(m):
+                if buf[a, 0] >= delta and (buf[a, 1] * (wx - buf[a, 4]) + buf[a, 2] * (wy - buf[a, 5])
+                                           + buf[a, 3] * (wz - buf[a, 6])) <= tol:
+                    return m, feat
+        a = 0
+        while a < m:
+            if (feat >> a) & 1 and buf[a, 0] <= delta and \
+                    (nx * (buf[a, 4] - wx) + ny * (buf[a, 5] - wy) + nz * (buf[a, 6] - wz)) <= tol:
+                last = m - 1      # hidden by the new one: the last row takes its place
+                if a != last:
+                    for q in range(7):
+                        buf[a, q] = buf[last, q]
+                    feat = (feat | (1 << a)) if (feat >> last) & 1 else (feat & ~(1 << a))
+                feat &= ~(1 << last)
+                m -= 1
+            else:
+                a += 1
     for a in range(m):
         if buf[a, 1] * nx + buf[a, 2] * ny + buf[a, 3] * nz > 0.999:
             if delta > buf[a, 0]:
                 _set_contact(buf, a, R, o, delta, nx, ny, nz, qx, qy, qz)
-            return m
+                feat = (feat | (1 << a)) if is_feat else (feat & ~(1 << a))
+            return m, feat
     if m < buf.shape[0]:
         _set_contact(buf, m, R, o, delta, nx, ny, nz, qx, qy, qz)
+        if is_feat:
+            feat |= 1 << m
         m += 1
-    return m
+        return m, feat
+    v = -1                # full: the shallowest edge or vertex contact, else (for a face
+    for b in range(m):    # contact) the shallowest contact
+        if (feat >> b) & 1 and (v < 0 or buf[b, 0] < buf[v, 0]):
+            v = b
+    if v < 0 and not is_feat:
+        v = 0
+        for b in range(1, m):
+            if buf[b, 0] < buf[v, 0]:
+                v = b
+    if v >= 0 and (delta > buf[v, 0] or (not is_feat and (feat >> v) & 1)):
+        _set_contact(buf, v, R, o, delta, nx, ny, nz, qx, qy, qz)
+        feat = (feat | (1 << v)) if is_feat else (feat & ~(1 << v))
+    return m, feat
 
 
 @njit(cache=True, inline="always")

@@ -176,17 +176,20 @@ def test_one_and_two_threads_give_identical_results():
         numba.set_num_threads(1)
         # short: with two threads on busy cores each parallel region can wait ~ms
         a = busy_system()
-        a.run(40, chunk_steps=20)
+        a.run(20, chunk_steps=20)
+        touching = a.contact_count()  # mid-run: the cluster flies apart as its bonds break
+        a.run(20, chunk_steps=20)
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
         if numba.get_num_threads() < 2:
             pytest.skip("numba has only one thread here")
         b = busy_system()
-        b.run(40, chunk_steps=20)
+        b.run(20, chunk_steps=20)
+        b.run(20, chunk_steps=20)
     finally:
         numba.set_num_threads(n0)
-    print(f"{a.contact_count()} contacts, {a.n_bonds - a.n_intact_bonds} bonds broken, "
+    print(f"{touching} contacts at step 20, {a.n_bonds - a.n_intact_bonds} bonds broken, "
           f"{a.rebuilds} rebuilds")
-    assert a.contact_count() > 0 and a.n_intact_bonds < a.n_bonds
+    assert touching > 0 and a.n_intact_bonds < a.n_bonds
     assert_same_state(a, b)
 
 
