@@ -11,10 +11,12 @@ Cases
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
 - mill: the hammer mill at its default resolution; prints the real-time factor and the
   step's profile (microseconds per kernel, ``model.engine.profile``).
-- mill_analytic_rotor: the same with the rotor as analytic solids (``analytic_rotor=True``,
-  opt-in), for a side-by-side comparison with ``mill`` (``--cases mill,mill_analytic_rotor``).
+- mill_mesh_rotor: the same with the rotor as its triangle mesh (``analytic_rotor=False``,
+  as an STL rotor is), for a side-by-side comparison with ``mill`` (``--cases
+  mill,mill_mesh_rotor``).
 - mill_former: the same with the former settings (time-step share 0.15, no inertia
-  scaling, no wall culling, the screen checked between short engine calls), measured in
+  scaling, no wall culling, the screen checked between short engine calls, the rotor as
+  its mesh), measured in
   the same run for the side-by-side comparison.
 - mill_reduced: the reduced-order mill (batch grinding with the DEM's kinetics,
   ``model/parameters/mill_reduced.json``): the study's 30 s in 0.1 s co-simulation steps
@@ -60,7 +62,7 @@ FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0,  # bef
                    screen_in_engine=False)
 
 
-def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=False):
+def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=True):
     """Hammer mill at the default resolution (model.scenarios.mill): the study's batch
     of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
     (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
@@ -97,7 +99,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
     print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (in run_steps "
           f"{inside_us:.1f}, outside it: feed, screen, snapshots, Python {step_us - inside_us:.1f}; "
           f"{calls} engine calls)", file=sys.stderr, flush=True)
-    case = "mill_former" if former else ("mill_analytic_rotor" if analytic_rotor else "mill")
+    case = "mill_former" if former else ("mill" if analytic_rotor else "mill_mesh_rotor")
     return dict(case=case, particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
@@ -133,9 +135,9 @@ def bench_case(case, threads, steps=2000, warmup=200):
     numba.set_num_threads(threads)
     if case == "mill_reduced":
         return _mill_reduced_case()
-    if case in ("mill", "mill_former", "mill_analytic_rotor"):
+    if case in ("mill", "mill_former", "mill_mesh_rotor"):
         return _mill_case(threads, former=case == "mill_former",
-                          analytic_rotor=case == "mill_analytic_rotor")
+                          analytic_rotor=case == "mill")  # the former rotor: its mesh
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings

@@ -52,9 +52,10 @@ class MillSettings:
                                          # the engine after the step that brings them to it
                                          # (long engine calls); False: checked between short
                                          # calls (always so for fines, larger powder, STL screens)
-    analytic_rotor: bool = False         # True: the generated rotor as solids (hub cylinder,
+    analytic_rotor: bool = True          # True: the generated rotor as solids (hub cylinder,
                                          # hammer boxes); False: its triangle mesh (an STL
-                                         # rotor always is); see README "Walls"
+                                         # rotor always is; the same results within their
+                                         # seed scatter, README "speed, sixth round")
     screen_model: str = "fragments"      # fragments: small fragments pass whole (former);
                                          # fines: only sub-aperture fines pass (fines.py)
     fines_law_file: str = None           # None: model/parameters/fines_law.json
