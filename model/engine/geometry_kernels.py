@@ -144,6 +144,7 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
         c = grid_off[w] + (iz * grid_dims[w, 1] + iy) * grid_dims[w, 0] + ix
         m = 0
         feat = 0  # bit a set: buf[a] is an edge or vertex contact (see _add_mesh_contact)
+        solid = wall_param[w, 0] > 0.5  # closed, outward normals: a solid (add_mesh)
         r2_plane = r * r * (1.0 + 1e-9)
         for s in range(cell_start[c], cell_start[c + 1]):
             k = cell_tris[s]
@@ -161,11 +162,18 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
             if d2 >= r * r:
                 continue
             d = math.sqrt(d2)
+            delta = r - d
             if d > 1e-12 * r:
                 ux, uy, uz = dx / d, dy / d, dz / d
                 # a face contact has its normal along the face's (closest point inside the
                 # triangle); else the closest point is on an edge or a vertex
-                is_feat = abs(ux * tri[k, 3, 0] + uy * tri[k, 3, 1] + uz * tri[k, 3, 2]) < FACE_COS
+                un = ux * tri[k, 3, 0] + uy * tri[k, 3, 1] + uz * tri[k, 3, 2]
+                is_feat = abs(un) < FACE_COS
+                if solid and not is_feat and un < 0.0:
+                    # the centre has passed this face into the solid: pushed back out along
+                    # the face normal, as deep as its radius and the distance passed
+                    ux, uy, uz = tri[k, 3, 0], tri[k, 3, 1], tri[k, 3, 2]
+                    delta = r + d
             else:  # centre on the triangle: use the face normal
                 is_feat = False
                 e1x, e1y, e1z = tri[k, 1, 0] - tri[k, 0, 0], tri[k, 1, 1] - tri[k, 0, 1], tri[k, 1, 2] - tri[k, 0, 2]
@@ -173,7 +181,7 @@ def sphere_wall_contacts(w, px, py, pz, r, wall_type, wall_origin, wall_R, wall_
                 ux, uy, uz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
                 l = math.sqrt(ux * ux + uy * uy + uz * uz)
                 ux, uy, uz = ux / l, uy / l, uz / l
-            m, feat = _add_mesh_contact(buf, m, feat, R, o, r - d, ux, uy, uz, qx, qy, qz,
+            m, feat = _add_mesh_contact(buf, m, feat, R, o, delta, ux, uy, uz, qx, qy, qz,
                                         is_feat, HIDDEN_TOL * r)
         _deepest_first(buf, m)
         return m

@@ -405,9 +405,14 @@ class Simulation:
             param = (radius_m, 0.5 * length_m, 1.0 if inside else 0.0)
         return self._add_wall(name, "cylinder", 1, material, center, R, param)
 
-    def add_mesh(self, name, mesh, material, origin=(0.0, 0.0, 0.0)):
+    def add_mesh(self, name, mesh, material, origin=(0.0, 0.0, 0.0), solid=False):
         """Triangle mesh given in world coordinates at t = 0; it moves rigidly about
-        ``origin`` (set_wall_motion)."""
+        ``origin`` (set_wall_motion). A mesh touches a sphere from either side of a
+        triangle. ``solid``: the mesh is closed with outward normals and bounds a solid
+        (a hammer, a plate), so a sphere whose centre has been pushed past a face (less
+        than its radius into the solid) is pushed back out along that face's normal, as
+        deep as its radius plus the distance passed (a two-sided mesh would pull it on into
+        the solid, and a plate only a diameter thick would then hold it inside)."""
         v = np.asarray(mesh.vertices, float)
         f = np.asarray(mesh.faces, np.int64)
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -415,7 +420,10 @@ class Simulation:
         if not np.all(np.isfinite(v)):
             raise ParameterError(f"wall {name!r}: mesh vertices contain NaN or inf")
         body = v - np.asarray(origin, float)  # body frame = world frame shifted to origin at t = 0
-        return self._add_wall(name, "mesh", 2, material, origin, np.eye(3), (), mesh=(body, f))
+        if solid not in (True, False):
+            raise ParameterError(f"wall {name!r}: solid = {solid!r}; allowed: true, false")
+        return self._add_wall(name, "mesh", 2, material, origin, np.eye(3), (1.0 if solid else 0.0,),
+                              mesh=(body, f))
 
     def add_rotor(self, name, hub_radius_m, hub_width_m, hammer_count, first_hammer_rad,
                   hammer_inner_radius_m, hammer_outer_radius_m, hammer_width_m,

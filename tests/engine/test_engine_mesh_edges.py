@@ -55,14 +55,19 @@ def hertz(sim, contacts):
                 break
         else:
             merged.append((n, delta))
-    E, G, C, MU, MUR = sim.material_tables
-    a, b = sim.mat[0], sim.wall_mat[0]
     f = np.zeros(3)
     for n, delta in merged:
-        fn = hertz_mindlin(delta, *n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                           E[a, b], G[a, b], R, sim.mass[0], C[a, b], MU[a, b], 0.0)[0]
-        f += fn * n
+        f += hertz_normal(sim, n, delta)
     return f, len(merged)
+
+
+def hertz_normal(sim, n, delta):
+    """Hertz's force at depth delta along the unit normal n, on a sphere at rest."""
+    E, G, C, MU, MUR = sim.material_tables
+    a, b = sim.mat[0], sim.wall_mat[0]
+    fn = hertz_mindlin(delta, *n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                       E[a, b], G[a, b], R, sim.mass[0], C[a, b], MU[a, b], 0.0)[0]
+    return fn * np.asarray(n, float)
 
 
 def spaced(candidates, gap=2.1 * R):
@@ -140,3 +145,27 @@ def test_a_sphere_in_a_valley_gets_both_faces_and_nothing_from_the_corner():
         assert np.linalg.norm(F[i] - ref) <= 1e-9 * np.linalg.norm(ref), (i, p, F[i], ref)
     print(f"{len(pos)} spheres, {twos} touching both faces")
     assert twos >= 10  # spheres in the corner touching both faces
+
+
+def test_a_solid_mesh_pushes_a_centre_that_passed_a_face_back_out():
+    """``add_mesh(..., solid=True)``: a centre s behind the top face of a closed box (and
+    more than R from every other face) is pushed out along the face normal with Hertz's
+    force for the depth R + s; as a two-sided mesh the same box pulls it on in (depth
+    R - s, normal inwards: in a plate one diameter thick that holds a centre inside, as
+    the mill's chute plates held elements before they were solids)."""
+    rng = np.random.default_rng(2)
+    lo, hi = np.array([-6e-3, -6e-3, -4e-3]), np.array([6e-3, 6e-3, 0.0])
+    mesh = box_mesh(lo, hi, 2 * R)
+    s = rng.uniform(0.05, 0.9, 40) * R
+    xy = spaced(np.column_stack([rng.uniform(-3.5e-3, 3.5e-3, (200, 2)), np.zeros(200)]))[:len(s)]
+    pos = np.column_stack([xy[:, :2], -s[:len(xy)]])
+    for solid in (True, False):
+        sim = Simulation(make_materials(), gravity=(0, 0, 0))
+        sim.add_particles(pos, R, "root")
+        sim.add_mesh("body", mesh, "steel", solid=solid)
+        sim.set_time_step()
+        sim.wall_force("body")
+        for i, p in enumerate(pos):   # p[2] = -s < 0
+            ref = (hertz_normal(sim, (0.0, 0.0, 1.0), R - p[2]) if solid
+                   else hertz_normal(sim, (0.0, 0.0, -1.0), R + p[2]))
+            np.testing.assert_allclose(sim.force[i], ref, rtol=1e-9, atol=1e-12)

@@ -469,7 +469,7 @@ class MillParts:
                              opening_offset_m=self.chute_offset_m)
             sim.add_plane("end_wall_front", (0.0, -self.half_width_m, 0.0), (0, 1, 0), material)
             sim.add_plane("end_wall_back", (0.0, self.half_width_m, 0.0), (0, -1, 0), material)
-            sim.add_mesh("inlet_chute", self.chute_mesh, material)
+            sim.add_mesh("inlet_chute", self.chute_mesh, material, solid=True)
             if self.flap_mesh is not None:  # a check valve: lets the feed down, stops blowback
                 sim.add_plane("inlet_flap", (0.0, 0.0, self.flap_z_m), (0.0, 0.0, -1.0), material,
                               one_way=True)
@@ -477,14 +477,18 @@ class MillParts:
                           material)
         else:
             sim.add_mesh("chamber", self.chamber_mesh, material)
+        # the generated parts are closed with outward normals: solids (Simulation.add_mesh);
+        # STL parts touch from either side of their triangles
         if self.teeth_mesh is not None:
-            sim.add_mesh("toothed_ring", self.teeth_mesh, material)
+            sim.add_mesh("toothed_ring", self.teeth_mesh, material,
+                         solid=self.geometry.toothed_ring.stl is None)
         if self.screen_mesh is not None:
             sim.add_mesh("screen", self.screen_mesh, material)
         if analytic_rotor and self.rotor_solids is not None:
             sim.add_rotor("rotor", material=material, mesh=self.rotor_mesh, **self.rotor_solids)
         else:
-            sim.add_mesh("rotor", self.rotor_mesh, material, origin=(0.0, 0.0, 0.0))
+            sim.add_mesh("rotor", self.rotor_mesh, material, origin=(0.0, 0.0, 0.0),
+                         solid=self.rotor_solids is not None)
         return "rotor"
 
     def outside(self, pos):
