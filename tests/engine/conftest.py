@@ -49,6 +49,39 @@ def e_star(E1, nu1, E2, nu2):
     return 1.0 / ((1.0 - nu1 ** 2) / E1 + (1.0 - nu2 ** 2) / E2)
 
 
+def wall_hertz_force(sim, contacts):
+    """Force of a wall on sphere 0 at rest (radius R) from its contact vectors (centre minus
+    each closest point of the wall's solids), merged as the engine merges wall contacts
+    (normals within 2.6 degrees: the deepest kept); returns (force, number of contacts)."""
+    merged = []
+    for d_vec in contacts:
+        d = np.linalg.norm(d_vec)
+        if d >= R:
+            continue
+        n, delta = d_vec / d, R - d
+        for j, (n2, delta2) in enumerate(merged):
+            if n @ n2 > 0.999:
+                if delta > delta2:
+                    merged[j] = (n, delta)
+                break
+        else:
+            merged.append((n, delta))
+    f = np.zeros(3)
+    for n, delta in merged:
+        f += hertz_normal(sim, n, delta)
+    return f, len(merged)
+
+
+def hertz_normal(sim, n, delta):
+    """Hertz's force of wall 0 at depth delta along the unit normal n on sphere 0 at rest."""
+    from model.laws.hertz_mindlin import hertz_mindlin
+    E, G, C, MU, MUR = sim.material_tables
+    a, b = sim.mat[0], sim.wall_mat[0]
+    fn = hertz_mindlin(delta, *n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                       E[a, b], G[a, b], R, sim.mass[0], C[a, b], MU[a, b], 0.0)[0]
+    return fn * np.asarray(n, float)
+
+
 def crossing_times(t, x, level=0.0):
     """Times where x crosses ``level`` (linear interpolation between samples)."""
     t = np.asarray(t, float)

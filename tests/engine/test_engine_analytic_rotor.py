@@ -15,9 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from conftest import R, make_materials
+from conftest import R, make_materials, wall_hertz_force
 from model.engine.simulation import BondParameters, Simulation
-from model.laws.hertz_mindlin import hertz_mindlin
 from model.scenarios.mill.geometry import _merge, box_mesh, hub_mesh, rotation_about_y
 from model.validation import ParameterError
 
@@ -91,27 +90,7 @@ def reference_force(p, sim):
     contacts.append(p - q)
     for Rk in hammer_frames():
         contacts.append(p - Rk @ np.clip(Rk.T @ p, BOX_LO, BOX_HI))
-    merged = []
-    for d_vec in contacts:
-        d = np.linalg.norm(d_vec)
-        if d >= R:
-            continue
-        n, delta = d_vec / d, R - d
-        for j, (n2, delta2) in enumerate(merged):
-            if n @ n2 > 0.999:
-                if delta > delta2:
-                    merged[j] = (n, delta)
-                break
-        else:
-            merged.append((n, delta))
-    E, G, C, MU, MUR = sim.material_tables
-    a, b = sim.mat[0], sim.wall_mat[0]
-    f = np.zeros(3)
-    for n, delta in merged:
-        fn = hertz_mindlin(delta, *n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                           E[a, b], G[a, b], R, sim.mass[0], C[a, b], MU[a, b], 0.0)[0]
-        f += fn * n
-    return f, len(merged)
+    return wall_hertz_force(sim, contacts)
 
 
 def test_contacts_equal_a_reference_computed_from_the_solids():

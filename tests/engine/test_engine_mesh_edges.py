@@ -19,9 +19,8 @@ import math
 import numpy as np
 import pytest
 
-from conftest import R, make_materials
+from conftest import R, hertz_normal, make_materials, wall_hertz_force
 from model.engine.simulation import Simulation
-from model.laws.hertz_mindlin import hertz_mindlin
 from model.scenarios.mill.geometry import _merge, box_mesh
 
 TURN = np.array([[math.cos(0.5), 0.0, math.sin(0.5)], [0.0, 1.0, 0.0],
@@ -37,37 +36,6 @@ def engine_forces(pos, mesh):
     sim.set_time_step()
     sim.wall_force("body")
     return sim.force.copy(), sim
-
-
-def hertz(sim, contacts):
-    """Force on a sphere at rest from contacts (p - closest point) of solids, merged as the
-    engine merges wall contacts (normals within 2.6 degrees: the deepest)."""
-    merged = []
-    for d_vec in contacts:
-        d = np.linalg.norm(d_vec)
-        if d >= R:
-            continue
-        n, delta = d_vec / d, R - d
-        for j, (n2, delta2) in enumerate(merged):
-            if n @ n2 > 0.999:
-                if delta > delta2:
-                    merged[j] = (n, delta)
-                break
-        else:
-            merged.append((n, delta))
-    f = np.zeros(3)
-    for n, delta in merged:
-        f += hertz_normal(sim, n, delta)
-    return f, len(merged)
-
-
-def hertz_normal(sim, n, delta):
-    """Hertz's force at depth delta along the unit normal n, on a sphere at rest."""
-    E, G, C, MU, MUR = sim.material_tables
-    a, b = sim.mat[0], sim.wall_mat[0]
-    fn = hertz_mindlin(delta, *n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                       E[a, b], G[a, b], R, sim.mass[0], C[a, b], MU[a, b], 0.0)[0]
-    return fn * np.asarray(n, float)
 
 
 def spaced(candidates, gap=2.1 * R):
@@ -111,7 +79,7 @@ def test_a_box_cut_into_triangles_touches_like_the_solid_box(edge):
     F, sim = engine_forces(pos, mesh)
     worst = 0.0
     for i, p in enumerate(local):
-        ref, k = hertz(sim, [p - np.clip(p, lo, hi)])
+        ref, k = wall_hertz_force(sim, [p - np.clip(p, lo, hi)])
         assert k == 1
         ref = TURN @ ref
         err = np.linalg.norm(F[i] - ref) / np.linalg.norm(ref)
@@ -140,7 +108,7 @@ def test_a_sphere_in_a_valley_gets_both_faces_and_nothing_from_the_corner():
     F, sim = engine_forces(pos, mesh)
     twos = 0
     for i, p in enumerate(pos):
-        ref, k = hertz(sim, [p - np.clip(p, *floor), p - np.clip(p, *wall)])
+        ref, k = wall_hertz_force(sim, [p - np.clip(p, *floor), p - np.clip(p, *wall)])
         twos += k == 2
         assert np.linalg.norm(F[i] - ref) <= 1e-9 * np.linalg.norm(ref), (i, p, F[i], ref)
     print(f"{len(pos)} spheres, {twos} touching both faces")
