@@ -180,7 +180,10 @@ def _problem_markdown(spec, result) -> str:
             continue
         cells = []
         for f in feats:
-            v = rd["verification"][f]
+            v = rd["verification"].get(f)
+            if v is None:  # a round that probed feasibility verifies only the constraints
+                cells.append("- (not verified)")
+                continue
             cells.append(f"{_f(rd['prediction'][f])} / {_f(v['mean'])} +- {_f(v['sd'], '.2g')}")
         lines.append(f"| {rd['round']} | {_fmt_point(rd['optimum'])} | " + " | ".join(cells)
                      + f" | {'yes' if rd['agreed'] else 'no'} | "

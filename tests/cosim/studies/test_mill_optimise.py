@@ -389,3 +389,23 @@ def test_a_backoff_too_small_for_the_simulation_is_raised_until_the_constraint_h
     r0 = mo.optimise_speed(mo.synthetic_evaluator(seed_offset=seed_offset), eta_required=0.6,
                            power_limit_W=1500.0)
     assert r0["n_rounds"] == 1 and not r0["constraints_hold"]
+
+
+def test_report_table_shows_a_feasibility_probe_round_that_verified_only_the_constraints():
+    """A round that probed feasibility verifies the constraint quantities only (no
+    objective): its row says so instead of failing (``make run`` once stopped on it)."""
+    from cosim.studies.optimise.outputs import _problem_markdown
+    from cosim.studies.optimise.problems import _Spec
+    spec = _Spec("speed", "specific_energy_kWh_t", "min", [("eta_at", ">=", 0.25),
+                 ("mean_power_W", "<=", 450.0)], [], "eta_at", 0.25, 450.0, 0.04)
+    stat = dict(mean=0.3, sd=0.01, se=0.005, n=2, n_finite=2, pooled_seed_sd=0.01,
+                difference=0.0, agree=True)
+    probe = dict(round=1, optimum={"rotor_speed_rpm": 2900.0}, prediction={"eta_at": 0.3,
+                 "mean_power_W": 380.0}, verification={"eta_at": stat, "mean_power_W": stat},
+                 agreed=True, constraints_hold=True, constraints_hold_conservative=False)
+    full = dict(probe, round=2, prediction=dict(probe["prediction"], specific_energy_kWh_t=3.0),
+                verification=dict(probe["verification"], specific_energy_kWh_t=stat))
+    md = _problem_markdown(spec, dict(status="unverified", n_evaluations=4, rounds=[probe, full]))
+    rows = [l for l in md.splitlines() if l.startswith("| 1 ") or l.startswith("| 2 ")]
+    assert len(rows) == 2
+    assert "- (not verified)" in rows[0] and "- (not verified)" not in rows[1]
