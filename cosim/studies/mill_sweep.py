@@ -200,7 +200,31 @@ def _direct(inputs):
     for name in rows[0][1]:
         res[name] = np.array([r[1][name] for r in rows])
     res["status"] = "ok"
+    res["kinetics"] = direct_kinetics(mill)
     return res
+
+
+def direct_kinetics(mill, window_from_s=None):
+    """A direct fines-mode run's breakage kinetics over the batch window (from
+    ``model.scenarios.mill.kinetics.WINDOW_FROM_S`` to the end; {} otherwise): impacts and
+    specific power per kg held, the selection rate of the coarsest class by the impact
+    spectrum and as realised, the screen's passage rate, and the fraction of the fed mass
+    taken out below the mass floor. What makes the breakage rate differ between two runs."""
+    if not getattr(mill, "fines_on", False) or not getattr(mill, "kinetics_bins", None):
+        return {}
+    from model.scenarios.mill.kinetics import WINDOW_FROM_S, kinetics_from_bins, rates
+    try:
+        r = rates(kinetics_from_bins(mill.kinetics_bins, WINDOW_FROM_S if window_from_s is None
+                                     else window_from_s))
+    except Exception:   # a run shorter than the window
+        return {}
+    fed = float(mill.fines_ledger()["fed_kg"].sum())
+    return dict(impacts_per_kg_s=r["impacts_per_kg_s"], specific_power_W_kg=r["specific_power_W_kg"],
+                impact_power_W_kg=r["impact_power_W_kg"],
+                selection_coarsest_per_s=float(r["selection_per_s"][0]),
+                realised_selection_coarsest_per_s=float(r["realised_selection_per_s"][0]),
+                screen_rate_per_s=r["screen_rate_per_s"], mean_hold_up_kg=r["mean_hold_up_kg"],
+                retained_fraction=float(mill.retained_kg.sum()) / fed if fed > 0 else 0.0)
 
 
 def run_mill_task(inputs, options=None):
@@ -217,7 +241,9 @@ def run_mill_task(inputs, options=None):
     else:
         r = _direct(inputs)
     curve = {k: v for k, v in r.items() if isinstance(v, np.ndarray)}
-    return {"result": features(curve, inputs, time.time() - t), "curve": curve}
+    result = features(curve, inputs, time.time() - t)
+    result.update(r.get("kinetics") or {})
+    return {"result": result, "curve": curve}
 
 
 def features(c, inputs, wall_s=math.nan):
@@ -231,6 +257,8 @@ def features(c, inputs, wall_s=math.nan):
     powder = float(c["powder_mass_kg"][-1])
     rpm = inputs["condition"]["rotor_speed_rpm"]
     out = dict(time_s=T, breakage_rate=float(c["breakage_rate"][-1]), energy_J=e,
+               breakage_rate_fragments=float(c["breakage_rate_fragments"][-1])
+               if "breakage_rate_fragments" in c else math.nan,
                mean_power_W=e / (T - t0) if T > t0 else 0.0,
                specific_energy_kWh_t=e / (powder * 3600.0) if powder > 0 else math.nan,
                fed_mass_kg=float(c["fed_mass_kg"][-1]), powder_mass_kg=powder,

@@ -101,7 +101,7 @@ class FinesMixin:
         # breakage kinetics as the DEM realises them, in bins of KINETICS_BIN_S (the
         # reduced-order model's calibration, model.scenarios.mill.population_balance):
         # per bin [t0, duration, impacts, energy J, mass broken out of each class (kg),
-        # class masses in the chamber x time (kg s), mass passed (kg)]
+        # class masses in the chamber x time (kg s), mass passed (kg), impact energy (J)]
         self.kinetics_bins = []
 
     def _kinetics_bin(self):
@@ -112,7 +112,8 @@ class FinesMixin:
         if b is None or t >= b["t0_s"] + KINETICS_BIN_S - 1e-12:
             b = dict(t0_s=KINETICS_BIN_S * math.floor(t / KINETICS_BIN_S + 1e-9), duration_s=0.0,
                      impacts=0, energy_J=0.0, broken_kg=np.zeros(K), class_kg_s=np.zeros(K),
-                     passed_kg=0.0, removed_kg=0.0, selection_kg=np.zeros(K))
+                     passed_kg=0.0, removed_kg=0.0, selection_kg=np.zeros(K),
+                     impact_energy_J=0.0)
             bins.append(b)
         return b
 
@@ -150,6 +151,10 @@ class FinesMixin:
             fm = self.fines
             sel = -np.expm1(-fm.f_x[None, :] * np.maximum(0.0, W - np.minimum(fm.w_min, 1e300)[None, :]))
             kb["selection_kg"] += (sim.mass[p[use]][:, None] * sel).sum(axis=0)
+            # the impact energy (element mass x specific energy): the spectrum's total,
+            # independent of the law
+            kb["impact_energy_J"] = kb.get("impact_energy_J", 0.0) + float(
+                sim.mass[p[use]] @ log["specific_energy_J_kg"][use])
             kb["impacts"] += int(use.sum())
             self.fines_impacts += int(use.sum())
             self.fines_bonded_contacts = getattr(self, "fines_bonded_contacts", 0) + int(bonded.sum())

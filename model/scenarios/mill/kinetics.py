@@ -53,6 +53,7 @@ def kinetics_from_bins(bins, t_from_s, t_to_s=math.inf):
     tot = {k: sum(np.asarray(b[k], float) for b in sel)
            for k in ("duration_s", "impacts", "energy_J", "broken_kg", "class_kg_s",
                      "passed_kg", "removed_kg", "selection_kg")}
+    tot["impact_energy_J"] = float(sum(b.get("impact_energy_J", math.nan) for b in sel))
     return tot
 
 
@@ -69,6 +70,7 @@ def rates(tot):
                 screen_rate_per_s=float(tot["passed_kg"] / fines) if fines > 0 else 0.0,
                 specific_power_W_kg=float(tot["energy_J"] / M),
                 impacts_per_kg_s=float(tot["impacts"] / M),
+                impact_power_W_kg=float(tot.get("impact_energy_J", math.nan) / M),
                 mean_hold_up_kg=M / float(tot["duration_s"]) if tot["duration_s"] > 0 else math.nan)
 
 

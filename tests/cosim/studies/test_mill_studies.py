@@ -3,22 +3,28 @@ import math
 
 import pytest
 
-from cosim.studies.mill_resolution import powder_elements
+from cosim.studies.mill_resolution import resolution_table
 from cosim.studies.mill_sweep import write_sweep, plot_sweep, read_series
 
 
-@pytest.mark.parametrize("size_m, r_m, expected", [
-    (3e-3, 1.5e-3, 1),      # one element is a 3 mm fragment
-    (3e-3, 1.0e-3, 3),      # (3 / 2)^3 = 3.375 elements of 2 mm
-    (3e-3, 0.5e-3, 27),     # exactly 27 elements of 1 mm (no round-off loss)
-    (1e-3, 1.5e-3, 1),      # never less than one element
-])
-def test_powder_is_the_same_size_at_every_resolution(size_m, r_m, expected):
-    k = powder_elements(size_m, r_m)
-    assert k == expected
-    # k elements are at most the powder size, k + 1 are larger
-    assert 2 * r_m * k ** (1 / 3) <= size_m * (1 + 1e-9) or k == 1
-    assert 2 * r_m * (k + 1) ** (1 / 3) > size_m
+def _run(r, seed, eta, power):
+    return dict(element_radius_m=r, seed=seed, breakage_rate=eta, mean_power_W=power,
+                breakage_rate_fragments=0.5, intact_bond_fraction=0.1, wall_s=10.0)
+
+
+def test_resolution_table_means_sds_and_spread():
+    runs = [_run(1.5e-3, 0, 0.30, 1000.0), _run(1.5e-3, 1, 0.34, 1100.0),
+            _run(1.0e-3, 0, 0.20, 1000.0), _run(1.0e-3, 1, 0.20, 1100.0)]
+    rows, summary = resolution_table(runs, goal=0.15)
+    assert [r["element_radius_m"] for r in rows] == [1.5e-3, 1.0e-3]   # coarse to fine
+    assert math.isclose(rows[0]["breakage_rate"], 0.32)
+    assert math.isclose(rows[0]["breakage_rate_sd"], math.sqrt(0.0008))
+    assert math.isclose(rows[0]["breakage_rate_vs_finest"], 0.6)
+    assert rows[1]["breakage_rate_vs_finest"] == 0.0
+    # eta: (0.32 - 0.20) / 0.26 = 46 %, not within 15 %; power the same at both radii
+    assert math.isclose(summary["outputs"]["breakage_rate"]["spread_of_means"], 0.12 / 0.26)
+    assert not summary["outputs"]["breakage_rate"]["within_goal"]
+    assert summary["outputs"]["mean_power_W"] == dict(spread_of_means=0.0, within_goal=True)
 
 
 def test_sweep_table_and_plot(tmp_path):

@@ -94,6 +94,10 @@ def test_kinetics_bins_account_for_every_impact_breakage_and_pass(run):
     # larger pieces break more easily per impact (the law's size-dependent threshold)
     assert np.all(np.diff(S[:-1]) < 0)
     assert r["screen_rate_per_s"] > 0 and r["specific_power_W_kg"] > 0
+    # the impact energy (sum of m W over the impacts) bounds what the law can select:
+    # 1 - exp(-f x (W - W_min)) <= f x W, so selection_k <= f x_k * impact energy
+    assert r["impact_power_W_kg"] > 0
+    assert np.all(tot["selection_kg"] <= m.fines.f_x * tot["impact_energy_J"] * (1 + 1e-12))
 
 
 def test_the_reduced_model_from_the_runs_kinetics_follows_the_dem(run):
