@@ -182,11 +182,49 @@ class FinesMixin:
         sim.inertia[stay] = self.inertia_fed[stay] * (new_m[~out] / self.mass_fed[stay])
         if out.any():
             gone = idx[out]
-            self.retained_kg += (new_m[out][:, None] * self.fines_frac[gone]).sum(axis=0)
-            kb["removed_kg"] += float(new_m[out].sum())
-            sim.mass[gone] = new_m[out]
+            rest = new_m[out].copy()
+            vel = sim.vel[gone].copy()
+            sim.mass[gone] = rest
             sim.deactivate(gone)
             self.fines_removed += int(gone.size)
+            if getattr(self.settings, "fines_floor_action", "remove") == "merge":
+                rest = self._merge_into_neighbours(gone, rest, vel)
+                kb["merged_kg"] = kb.get("merged_kg", 0.0) + float(new_m[out].sum() - rest.sum())
+            self.retained_kg += (rest[:, None] * self.fines_frac[gone]).sum(axis=0)
+            kb["removed_kg"] += float(rest.sum())
+            sim.mass[gone] = rest
+
+    def _merge_into_neighbours(self, gone, mass_kg, vel_m_s):
+        """Hand the material of elements leaving below the mass floor to the nearest active
+        fed elements that have room (mass below their fed mass), nearest first, never above
+        a receiver's fed mass: the elements are carriers of material, merged as parcels are,
+        so nothing is stranded and every element's mass stays within [floor, fed] (the time
+        step, computed with the fed masses, stays valid). A receiver takes the donor's class
+        fractions by mass and its momentum (mass-weighted velocity). Returns what found no
+        room (kept as retained)."""
+        sim = self.sim
+        left = np.asarray(mass_kg, float).copy()
+        cand = np.flatnonzero(sim.active.astype(bool) & self._fed_elements())
+        for n, g in enumerate(gone):
+            room = self.mass_fed[cand] - sim.mass[cand]
+            ok = room > 1e-15 * self.mass_fed[cand]
+            if not ok.any() or left[n] <= 0.0:
+                continue
+            c = cand[ok]
+            order = np.argsort(((sim.pos[c] - sim.pos[g]) ** 2).sum(axis=1), kind="stable")
+            for r in c[order]:
+                dm = min(left[n], self.mass_fed[r] - sim.mass[r])
+                m_r = sim.mass[r]
+                m_new = m_r + dm
+                self.fines_frac[r] = (m_r * self.fines_frac[r] + dm * self.fines_frac[g]) / m_new
+                sim.vel[r] = (m_r * sim.vel[r] + dm * vel_m_s[n]) / m_new
+                sim.mass[r] = m_new
+                sim.inertia[r] = self.inertia_fed[r] * (m_new / self.mass_fed[r])
+                left[n] -= dm
+                if left[n] <= 1e-15 * self.mass_fed[g]:
+                    left[n] = 0.0
+                    break
+        return left
 
     def fines_ledger(self):
         """Masses per class (kg): fed, in the chamber's elements, retained, passed."""

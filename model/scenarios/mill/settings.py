@@ -60,7 +60,10 @@ class MillSettings:
                                          # fines: only sub-aperture fines pass (fines.py)
     fines_law_file: str = None           # None: model/parameters/fines_law.json
     fines_mass_floor: float = 0.25       # fines: an element below this share of its fed mass
-                                         # leaves the simulation (its rest: retained)
+                                         # leaves the simulation; its rest:
+    fines_floor_action: str = "merge"    # "merge": joins the nearest elements with room (below
+                                         # their fed mass), so it is ground on; "remove":
+                                         # retained, never passes (before session 16)
     output_every_s: float = 0.005
     snapshot_times_s: list = None        # VTK; None: start, middle, end
     fragment_times_s: list = None        # size distributions; None: 4 evenly spaced + end
@@ -166,6 +169,9 @@ def check_settings(s: MillSettings, geom: MillGeometry):
     if s.screen_model not in ("fragments", "fines"):
         raise ParameterError(f"screen_model = {s.screen_model!r}; allowed: 'fragments', 'fines'")
     check_range("fines_mass_floor", s.fines_mass_floor, 0.0, 1.0, lo_open=True, hi_open=True)
+    if s.fines_floor_action not in ("merge", "remove"):
+        raise ParameterError(f"fines_floor_action = {s.fines_floor_action!r}; allowed: 'merge', "
+                             f"'remove'")
     from model.engine.timestep import check_bond_fraction
     check_bond_fraction(s.time_step_fraction, "time_step_fraction")
     if s.rotational_inertia_scale != "auto":

@@ -19,20 +19,56 @@ numba.set_num_threads(1)
 DURATION = 0.04
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def _weak_run(out, **kw):
     """A weak material (thresholds of 7-40 J/kg) so that a short run makes fines."""
-    out = tmp_path_factory.mktemp("mill_fines")
     law = out / "weak_law.json"
     law.write_text(json.dumps(dict(law=dict(f_mat_kg_J_m=5.0, xWmin_J_m_kg=0.02,
                                             progeny_exponent=1.0, class_ratio=2.0))))
     s = MillSettings(duration_s=DURATION, n_segments=1, output_every_s=0.002,
                      snapshot_times_s=[], fragment_times_s=[DURATION],
                      resolution_correction="none", screen_model="fines",
-                     fines_law_file=str(law))
+                     fines_law_file=str(law), **kw)
     with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
-        res = run_mill(None, s, out)
-    return res
+        return run_mill(None, s, out)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return _weak_run(tmp_path_factory.mktemp("mill_fines"))
+
+
+@pytest.fixture(scope="module")
+def run_removing(tmp_path_factory):
+    return _weak_run(tmp_path_factory.mktemp("mill_fines_remove"), fines_floor_action="remove")
+
+
+def _ledger_balance(m):
+    led = m.fines_ledger()
+    fed = led["fed_kg"].sum()
+    return led, fed, led["chamber_kg"].sum() + led["retained_kg"].sum() + led["passed_kg"].sum()
+
+
+def test_elements_below_the_floor_hand_their_material_on(run, run_removing):
+    """merge (the default): an element leaving below the mass floor gives its material to its
+    nearest neighbours with room, so nothing is stranded; remove (the former rule): it is
+    retained and never passes. Both conserve mass; no element ever exceeds its fed mass."""
+    m = run.mill
+    led, fed, total = _ledger_balance(m)
+    assert m.fines_removed > 10                      # the floor is reached in this run
+    merged = sum(b.get("merged_kg", 0.0) for b in m.kinetics_bins)
+    assert merged > 0.01 * fed
+    assert led["retained_kg"].sum() == 0.0           # every donor found room
+    assert total == pytest.approx(fed, rel=1e-12)
+    act = m.sim.active.astype(bool)
+    assert np.all(m.sim.mass[act] <= m.mass_fed[act] * (1 + 1e-12))
+    r = run_removing.mill
+    led_r, fed_r, total_r = _ledger_balance(r)
+    assert r.fines_removed > 10 and led_r["retained_kg"].sum() > 0.01 * fed_r
+    assert sum(b.get("merged_kg", 0.0) for b in r.kinetics_bins) == 0.0
+    assert total_r == pytest.approx(fed_r, rel=1e-12)
+    with pytest.raises(ParameterError, match="fines_floor_action"):
+        from model.scenarios.mill import HammerMill
+        HammerMill(None, MillSettings(screen_model="fines", fines_floor_action="drop"))
 
 
 def test_fines_pass_the_screen_and_eta_is_the_passed_share_of_the_batch(run):
