@@ -142,6 +142,11 @@ PARAMETERS = [
      "what passes the screen: 'fragments' (fragments of at most one element pass whole) or "
      "'fines' (only material finer than the aperture, by the sub-grid fines law of "
      "model/parameters/fines_law.json; breakage_rate is then the mass through the screen)"),
+    ("fines_law_file", "String", "", None, None, "",
+     "fines law JSON for screen_model 'fines' (model.laws.fines: f_mat, xW_min, progeny "
+     "exponent, class ratio; one law for every element size, or entries per element radius); "
+     "empty: the law bundled with the FMU, fitted per element radius from the calibrated root "
+     "model (model/parameters/fines_law.json)"),
     ("fidelity", "String", "", None, None, "dem",
      "'dem' (the bonded-particle DEM) or 'reduced' (the batch grinding equation with the DEM's "
      "breakage kinetics, model/parameters/mill_reduced.json: the same inputs and outputs, "
@@ -335,6 +340,9 @@ class AstragalusHammerMill(Fmi2Slave):
                     bad.append(f"parameter screen_model = {v!r}; allowed: 'fragments', 'fines'")
                 elif name == "fidelity" and v not in ("dem", "reduced"):
                     bad.append(f"parameter fidelity = {v!r}; allowed: 'dem', 'reduced'")
+                elif name == "fines_law_file" and v and not os.path.isfile(v):
+                    bad.append(f"parameter fines_law_file = {v!r}: no such file (empty: the "
+                               f"bundled law)")
                 continue
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             if ok and typ == "Integer":
@@ -510,6 +518,7 @@ def build_mill(values, log=None):
                      output_every_s=1.0, geometry_changes=changes,
                      time_step_fraction=float(v["time_step_fraction"]),
                      screen_model=str(v.get("screen_model") or "fragments"),
+                     fines_law_file=str(v.get("fines_law_file") or "") or None,
                      rotational_inertia_scale=(float(v["rotational_inertia_scale"])
                                                if float(v["rotational_inertia_scale"]) > 0 else "auto"))
     return HammerMill(root, s, log=log)
@@ -540,6 +549,11 @@ def build_reduced_mill(root, v, log=None):
     geo = json.loads((params_dir / "hammer_mill_geometry.json").read_text())
     ref = {k: geo[path.split(".")[0]][path.split(".")[1]] for k, path in GEOMETRY_KEYS.items()}
     ref["element_radius_m"] = DEFAULT_ELEMENT_RADIUS_M
+    if str(v.get("fines_law_file") or ""):
+        raise ParameterError(
+            f"parameter fines_law_file = {v['fines_law_file']!r}: fidelity 'reduced' is "
+            f"calibrated with the bundled fines law only; use fidelity 'dem', or calibrate the "
+            f"reduced model with it (python -m model.scenarios.mill.kinetics)")
     for k, want in ref.items():
         if abs(float(v[k]) - float(want)) > 1e-9 * max(1.0, abs(float(want))):
             raise ParameterError(

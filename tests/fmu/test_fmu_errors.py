@@ -16,6 +16,8 @@ CASES = {
     "inconsistent_geometry": ({"hammer_length_m": 0.08}, {}, ["hammer", "hub"]),
     "bad_screen_model": ({"screen_model": "sieve"}, {}, ["screen_model", "sieve", "fines"]),
     "bad_fidelity": ({"fidelity": "fast"}, {}, ["fidelity", "fast", "reduced"]),
+    "missing_fines_law": ({"screen_model": "fines", "fines_law_file": "/nonexistent/law.json"}, {},
+                          ["fines_law_file", "/nonexistent/law.json", "no such file"]),
     "reduced_other_root": ({"fidelity": "reduced", "root_model_file": "ROOT_COPY"}, {},
                            ["root_model_file", "reduced", "calibrated for the root model"]),
 }

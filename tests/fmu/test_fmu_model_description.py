@@ -96,3 +96,19 @@ def test_design_parameter_defaults_from_the_geometry_file(fmu_path):
     assert float(start["tip_clearance_m"]) == geo["rotor"]["tip_clearance_m"]
     assert float(start["chamber_width_m"]) == geo["chamber"]["width_m"]
     assert float(start["screen_span_deg"]) == geo["screen"]["span_deg"]
+
+
+def test_a_fines_law_file_reaches_the_mill(tmp_path):
+    """Parameter fines_law_file: the mill the FMU builds grinds by that law (one law for
+    every element size); empty: the bundled law fitted at the element radius."""
+    import json
+    from fmu.astramill_hammer_mill import build_mill
+    from model.scenarios.mill.fines import load_fines_law
+    law = tmp_path / "law.json"
+    law.write_text(json.dumps(dict(law=dict(f_mat_kg_J_m=0.25, xWmin_J_m_kg=1e-3,
+                                            progeny_exponent=1.5, class_ratio=2.0))))
+    m = build_mill(dict(screen_model="fines", fines_law_file=str(law), segment_pool=1))
+    assert (m.fines.law.f_mat_kg_J_m, m.fines.law.progeny_exponent) == (0.25, 1.5)
+    d = build_mill(dict(screen_model="fines", segment_pool=1))
+    assert d.fines.law == load_fines_law(None, d.r_el)
+    assert d.fines.law.f_mat_kg_J_m != 0.25
