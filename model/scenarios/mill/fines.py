@@ -117,6 +117,16 @@ class FinesMixin:
             bins.append(b)
         return b
 
+    def _entered_chamber(self, act):
+        """Mask over ``act``: the elements that have been inside the ring at least once."""
+        sim = self.sim
+        ent = self.__dict__.get("entered_chamber")
+        if ent is None or ent.size != sim.n_particles:   # states of older versions
+            ent = self.entered_chamber = np.zeros(sim.n_particles, bool)
+        inside = np.hypot(sim.pos[act, 0], sim.pos[act, 2]) < self.parts.chamber_radius_m
+        ent[act[inside]] = True
+        return ent[act]
+
     def _fines_step(self, dt_s=0.0, energy_J=0.0):
         """Apply this chunk's impacts (the chunk ran ``dt_s`` and put ``energy_J`` into the
         material), then let the fines of elements at the screen pass."""
@@ -125,8 +135,10 @@ class FinesMixin:
         p, q = log["particle"], log["partner"]
         kb = self._kinetics_bin()
         act = np.flatnonzero(sim.active)
-        # the grinding chamber's hold-up: elements inside the ring (not yet falling in the chute)
-        act = act[np.hypot(sim.pos[act, 0], sim.pos[act, 2]) < self.parts.chamber_radius_m]
+        # the grinding chamber's hold-up: elements that have been inside the ring (fed material
+        # still falling down the chute is not yet held; material thrown back up into the
+        # chute's window, 6-10 % of the batch at 2840 r/min between 0.1 and 0.3 s, still is)
+        act = act[self._entered_chamber(act)]
         if dt_s > 0 and act.size:
             kb["duration_s"] += dt_s
             kb["energy_J"] += energy_J
@@ -195,8 +207,8 @@ class FinesMixin:
             sim.mass[gone] = rest
 
     def _merge_into_neighbours(self, gone, mass_kg, vel_m_s):
-        """Hand the material of elements leaving below the mass floor to the nearest active
-        fed elements that have room (mass below their fed mass), nearest first, never above
+        """Hand the material of elements leaving below the mass floor to the nearest elements
+        of the hold-up (active, in the chamber once) that have room (mass below their fed mass), nearest first, never above
         a receiver's fed mass: the elements are carriers of material, merged as parcels are,
         so nothing is stranded and every element's mass stays within [floor, fed] (the time
         step, computed with the fed masses, stays valid). A receiver takes the donor's class
@@ -205,6 +217,7 @@ class FinesMixin:
         sim = self.sim
         left = np.asarray(mass_kg, float).copy()
         cand = np.flatnonzero(sim.active.astype(bool) & self._fed_elements())
+        cand = cand[self._entered_chamber(cand)]       # the hold-up only (not the chute)
         for n, g in enumerate(gone):
             room = self.mass_fed[cand] - sim.mass[cand]
             ok = room > 1e-15 * self.mass_fed[cand]
