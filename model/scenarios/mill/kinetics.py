@@ -151,6 +151,7 @@ def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=
             ser = rec["series"]
             eta_end = float(np.interp(window_to_s, ser["time_s"], ser["eta"]))
             runs.append(dict(rotor_speed_rpm=n, seed=int(sd), duration_s=rec["duration_s"],
+                             element_radius_m=float(rec["element_radius_m"]),
                              eta_at_window_end=eta_end, wall_s=rec["wall_s"],
                              **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}))
             log(f"  {n:.0f} r/min seed {sd}: S = {np.array2string(r['selection_per_s'], precision=3)} 1/s, "
@@ -165,7 +166,8 @@ def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=
         root_model_digest=root_digest(root),
         window_s=[window_from_s, window_to_s], seeds=[int(s) for s in seeds],
         runs_dir=str(runs_dir) if runs_dir else None,
-        element_radius_m=element_radius_m, git_commit=_git_commit(),
+        element_radius_m=runs[0].get("element_radius_m", element_radius_m) if runs else element_radius_m,
+        git_commit=_git_commit(),
         made_by="python -m model.scenarios.mill.kinetics", wall_s=round(time.time() - t0, 1),
         pooled={f"{n:g}": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                 for n, r in rows},
@@ -196,6 +198,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(REDUCED_FILE), help="output JSON")
     ap.add_argument("--runs", help="folder keeping every DEM run (reused: an interrupted "
                     "calibration resumes)")
+    ap.add_argument("--element-radius", type=float, default=None,
+                    help="m (default: the mill's; the fines law needs a fit at it)")
     ap.add_argument("--long", default="", help="SPEED:SECONDS,...: run these speeds longer "
                     "(the window still ends at --duration; for python -m cosim.studies.mill_horizon --check)")
     a = ap.parse_args(argv)
@@ -206,7 +210,8 @@ def main(argv=None):
             raise ParameterError("--speeds must be positive r/min and --seeds non-empty")
         longer = {float(k): float(v) for k, v in (x.split(":") for x in a.long.split(",") if x.strip())}
         m = calibrate(speeds, seeds, a.duration, a.root_model, a.window_from,
-                      progress=sys.stderr.isatty(), runs_dir=a.runs, run_durations=longer)
+                      element_radius_m=a.element_radius, progress=sys.stderr.isatty(),
+                      runs_dir=a.runs, run_durations=longer)
     except ParameterError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
