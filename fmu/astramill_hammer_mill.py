@@ -151,7 +151,8 @@ PARAMETERS = [
      "'dem' (the bonded-particle DEM) or 'reduced' (the batch grinding equation with the DEM's "
      "breakage kinetics, model/parameters/mill_reduced.json: the same inputs and outputs, "
      "breakage_rate = mass through the screen / fed, milliseconds per second of milling; "
-     "default design and element size only; breakage_rate_fragments, intact_bond_fraction "
+     "default design only, at the element size it was calibrated at (element_radius_m left "
+     "at its default, or set to that size); breakage_rate_fragments, intact_bond_fraction "
      "and stage are not modelled: NaN->0, 1, 0)"),
     ("rotational_inertia_scale", "Real", "1", 0.0, 100.0, 1.0,
      "factor on the elements' moments of inertia (rotational inertia scaling, lifts the "
@@ -548,7 +549,11 @@ def build_reduced_mill(root, v, log=None):
     # what the calibration ran: the model package's default geometry and element size
     geo = json.loads((params_dir / "hammer_mill_geometry.json").read_text())
     ref = {k: geo[path.split(".")[0]][path.split(".")[1]] for k, path in GEOMETRY_KEYS.items()}
-    ref["element_radius_m"] = DEFAULT_ELEMENT_RADIUS_M
+    # the element size of the DEM runs it was calibrated from (meta); element_radius_m left at
+    # its default means "the reduced model's own"
+    cal_r = float(model.meta.get("element_radius_m") or DEFAULT_ELEMENT_RADIUS_M)
+    if abs(float(v["element_radius_m"]) - DEFAULT_ELEMENT_RADIUS_M) > 1e-12:
+        ref["element_radius_m"] = cal_r
     if str(v.get("fines_law_file") or ""):
         raise ParameterError(
             f"parameter fines_law_file = {v['fines_law_file']!r}: fidelity 'reduced' is "
@@ -558,7 +563,7 @@ def build_reduced_mill(root, v, log=None):
         if abs(float(v[k]) - float(want)) > 1e-9 * max(1.0, abs(float(want))):
             raise ParameterError(
                 f"parameter {k} = {v[k]!r}: fidelity 'reduced' is calibrated for the default "
-                f"design and element size only ({k} = {want!r}); use fidelity 'dem', or "
+                f"design at one element size only ({k} = {want!r}); use fidelity 'dem', or "
                 f"calibrate the reduced model for it (python -m model.scenarios.mill.kinetics)")
     return ReducedMill(model, segment_mass_kg(root), int(v["segment_pool"]),
                        float(v["max_rotor_speed_rpm"]),

@@ -112,3 +112,19 @@ def test_a_fines_law_file_reaches_the_mill(tmp_path):
     d = build_mill(dict(screen_model="fines", segment_pool=1))
     assert d.fines.law == load_fines_law(None, d.r_el)
     assert d.fines.law.f_mat_kg_J_m != 0.25
+
+
+def test_the_reduced_fidelity_takes_its_calibrations_element_size():
+    """fidelity 'reduced': element_radius_m left at its default or set to the size the
+    reduced model was calibrated at runs; any other size is refused by name."""
+    import pytest
+    from fmu.astramill_hammer_mill import build_mill
+    from model.scenarios.mill.population_balance import load_reduced
+    from model.scenarios.mill.settings import DEFAULT_ELEMENT_RADIUS_M
+    from model.validation import ParameterError
+    cal = float(load_reduced().meta.get("element_radius_m") or DEFAULT_ELEMENT_RADIUS_M)
+    for r in (DEFAULT_ELEMENT_RADIUS_M, cal):
+        m = build_mill(dict(fidelity="reduced", element_radius_m=r))
+        assert m.observe()["eta"] == 0.0
+    with pytest.raises(ParameterError, match="element_radius_m"):
+        build_mill(dict(fidelity="reduced", element_radius_m=0.9e-3))
