@@ -302,12 +302,17 @@ def arrivals_from_record(rec):
 def state_from_record(model: BatchGrinding, rec, t_s, outside_to_coarsest=True):
     """The reduced model's state (class masses, passed, work) from a DEM kinetics record
     (``model.scenarios.mill.kinetics``) at ``t_s``: the chamber's mean class masses over the
-    kinetics bin holding ``t_s``, the mass passed by then; fed material not (yet) in the
+    kinetics bin ending at ``t_s``, the mass passed by then; fed material not (yet) in the
     chamber goes to the coarsest class unless ``outside_to_coarsest`` is False (then it is
     left out: feed it as the chamber receives it, ``arrivals_from_record``). Returns (state,
     fed mass)."""
+    from model.scenarios.mill.fines import KINETICS_BIN_S
     K = model.n_classes
-    bins = [b for b in rec["bins"] if b["t0_s"] <= t_s + 1e-12]
+    # the bin that ends at t_s (its mean hold-up is the state just before t_s): the same time
+    # base as arrivals_from_record, whose entered mass is counted at the bins' ends (the bin
+    # starting at t_s would count the mass entering within it twice: 0.8 g of the batch of
+    # 26.3 g at 0.06 s and 2840 r/min, while the feed is still arriving)
+    bins = [b for b in rec["bins"] if b["t0_s"] + KINETICS_BIN_S <= t_s + 1e-12]
     if not bins or bins[-1]["duration_s"] <= 0:
         raise ParameterError(f"the DEM run has no material in the chamber at {t_s:g} s")
     b = bins[-1]

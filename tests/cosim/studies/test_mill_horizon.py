@@ -49,8 +49,11 @@ def _record_from_the_model(model, rpm, fed, T=0.5, arrive_s=0.05):
 
 
 def test_the_dem_check_finds_no_difference_on_a_record_of_the_model_itself(tmp_path):
+    """The feed still arriving when the check starts (0.06 s): the state taken at the start
+    and the arrivals after it count each kilogram once (the bin that starts at 0.06 s
+    counted 1 ms of feed twice, a point of eta here)."""
     model = load_reduced()
-    rec = _record_from_the_model(model, 2840.0, 0.0263)
+    rec = _record_from_the_model(model, 2840.0, 0.0263, arrive_s=0.1)
     (tmp_path / "kinetics_fake.json").write_text(json.dumps(rec))
     chk = mill_horizon.check_against_dem(model, tmp_path, 2840.0)
     assert chk["time_s"][-1] == pytest.approx(0.5)
