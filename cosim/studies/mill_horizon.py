@@ -183,8 +183,10 @@ def main(argv=None):
         return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    r_el = model.meta.get("element_radius_m")
     print(f"batch of {a.fed_mass * 1e3:.1f} g at {a.rotor_speed:g} r/min (reduced model, "
-          f"calibrated at {', '.join(f'{s:g}' for s in model.speeds_rpm[1:])} r/min):")
+          f"calibrated at {', '.join(f'{s:g}' for s in model.speeds_rpm[1:])} r/min"
+          + (f" from DEM runs at r' = {1e3 * float(r_el):g} mm" if r_el else "") + "):")
     print("  time (s)   eta (%)   mean power (W)   specific energy (kWh/t)")
     for r in rows:
         print(f"  {r['time_s']:8.1f}   {100 * r['eta']:7.2f}   {r['mean_power_W']:14.1f}   "
