@@ -10,9 +10,12 @@ piece's own vibration) moves mass to finer classes by the law, with the paramete
 screen (within ``screen_capture_ratio`` x r of it) passes: the element loses that mass. Its
 radius stays (so its contacts and bonds keep their geometry and the time step stays
 valid); its mass and rotational inertia shrink with it, down to ``fines_mass_floor`` of its
-fed mass: below that the element is taken out of the simulation and what it still holds
-stays in the chamber's ledger as "retained" (unresolved) material. Mass is conserved to
-round-off: fed = in chamber (elements) + retained + passed, class by class summed.
+fed mass: below that the element is taken out of the simulation and what it still holds is
+handed to its nearest elements of the hold-up that have room (``fines_floor_action =
+"merge"``, the default: never above a receiver's fed mass, with its momentum); what finds
+no room (or all of it, with ``"remove"``) stays in the chamber's ledger as "retained"
+(unresolved) material. Mass is conserved to round-off: fed = in chamber (elements) +
+retained + passed, class by class summed.
 
 In this mode whole elements never pass the screen (a 3 mm element cannot pass a 0.5 mm
 aperture): the breakage rate is eta = mass passed / mass fed, the study's m1 / m0. The
