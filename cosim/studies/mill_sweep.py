@@ -213,10 +213,11 @@ def direct_kinetics(mill, window_from_s=None):
     if not getattr(mill, "fines_on", False) or not getattr(mill, "kinetics_bins", None):
         return {}
     from model.scenarios.mill.kinetics import WINDOW_FROM_S, kinetics_from_bins, rates
+    from model.validation import ParameterError
     try:
         r = rates(kinetics_from_bins(mill.kinetics_bins, WINDOW_FROM_S if window_from_s is None
                                      else window_from_s))
-    except Exception:   # a run shorter than the window
+    except ParameterError:   # a run shorter than the window, or nothing held in it
         return {}
     fed = float(mill.fines_ledger()["fed_kg"].sum())
     return dict(impacts_per_kg_s=r["impacts_per_kg_s"], specific_power_W_kg=r["specific_power_W_kg"],

@@ -199,7 +199,6 @@ class FinesMixin:
             gone = idx[out]
             rest = new_m[out].copy()
             vel = sim.vel[gone].copy()
-            sim.mass[gone] = rest
             sim.deactivate(gone)
             self.fines_removed += int(gone.size)
             if getattr(self.settings, "fines_floor_action", "remove") == "merge":
