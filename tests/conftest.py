@@ -35,6 +35,16 @@ def fmu_env(**extra):
 _WARM = {}
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """Run the modules that use the FMU last (each module kept whole and in order, so its
+    module fixtures are set up once): the other tests run while the background warm-up
+    compiles the bundle's kernels, instead of the first FMU test waiting for it with one
+    core idle (227 s of a 1,003 s run in session 17, when the FMU studies came third)."""
+    uses = {item.module.__name__ for item in items
+            if "fmu_path" in getattr(item, "fixturenames", ())}
+    items.sort(key=lambda item: item.module.__name__ in uses)   # stable: order kept
+
+
 def pytest_collection_finish(session):
     """Start the FMU's build and warm-up in the background if a collected test needs it."""
     if session.config.option.collectonly or not any(

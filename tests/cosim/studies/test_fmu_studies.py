@@ -87,6 +87,7 @@ def test_sweep_killed_midway_resumes_to_the_same_csv(fmu_path, tmp_path):
     assert prov["inputs"]["seeds"] == [0]
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_speed_optimisation_through_the_fmu_meets_its_constraints_in_the_fmu(fmu_path, tmp_path):
     """With the main job's two-standard-error back-off (without one the verification mean
@@ -96,7 +97,9 @@ def test_speed_optimisation_through_the_fmu_meets_its_constraints_in_the_fmu(fmu
     (0.15; the mill's default is now 0.3): at 0.3 this small configuration's third round met
     both constraints but its surrogate missed the verified power by 116 W (2.9 standard
     errors), so the optimiser reports "unverified", as designed, and the test would fail on
-    that noise rather than on the optimiser."""
+    that noise rather than on the optimiser. Slow (91 s of a 1,003 s suite in session 17):
+    the optimiser's logic is tested on synthetic mills (test_mill_optimise.py), the FMU's
+    sweeps here, and ``make run`` runs this whole chain."""
     out = tmp_path / "opt"
     args = [sys.executable, "-m", "cosim.studies.mill_optimise", "--out", str(out), "--problems",
             "speed", "--fmu", str(fmu_path), "--at-time", "0.03", "--feed-mass", "0.003",
