@@ -1137,8 +1137,11 @@ def kinetic_check(vel, omega, mass, inertia, active, pos, radius, dt):
 
 #: capture zone parameters (``capture_free``): origin (3), in-plane unit axes e1, e2 (3 + 3),
 #: cylinder radius R (m), centre angle and half span of the arc (rad, from e1 towards e2),
-#: band ratio k, half length along e1 x e2 (m, inf: unbounded)
-CAPTURE_PARAMS = 14
+#: band ratio k, half length along e1 x e2 (m, inf: unbounded), mode (CAPTURE_TAKE_FREE or
+#: CAPTURE_MARK)
+CAPTURE_PARAMS = 15
+CAPTURE_TAKE_FREE = 0   # particles free of intact bonds are taken out in the band
+CAPTURE_MARK = 1        # every active particle in the band is marked (its step noted), not taken out
 
 
 @njit(cache=True, inline="always")
@@ -1170,9 +1173,16 @@ def capture_free(pos, vel, omega, force, torque, radius, active, zone, live, bon
     the zone's band (``in_capture_band``): active = 0, velocities and loads zeroed (as
     ``Simulation.deactivate``), ``captured_step[i] = step_no``. Bonds are read from the
     ``live_bonds`` lists (a bond broken since their refresh is listed with intact = 0).
+    In the CAPTURE_MARK mode every active particle in the band, bonded or not, only gets
+    ``captured_step[i] = step_no`` (a visit, for a screen that takes part of a particle's
+    material: the mill's sub-grid fines) and stays.
     Serial and position-only, so the result does not depend on the thread count."""
+    mark = zone[14] == CAPTURE_MARK
     for i in range(pos.shape[0]):
         if active[i] == 0 or not in_capture_band(pos[i, 0], pos[i, 1], pos[i, 2], radius[i], zone):
+            continue
+        if mark:
+            captured_step[i] = step_no
             continue
         bonded = False
         for q in range(bond_start[i], bond_start[i + 1]):

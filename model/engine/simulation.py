@@ -212,14 +212,15 @@ class Simulation:
 
     # ------------------------------------------------------------------ capture zone
     def set_capture_zone(self, origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio,
-                         half_length_m=math.inf):
+                         half_length_m=math.inf, mark=False):
         """A screen in a cylinder wall (the zone of ``capture_zone``), checked by the engine
         after every step's drift: an active particle with no intact bond in its band is
-        taken out (as ``deactivate``) at that step; ``take_captured()`` lists them. A
-        scenario with a screen can then run long calls instead of checking between short
-        ones."""
+        taken out (as ``deactivate``) at that step; ``take_captured()`` lists them. With
+        ``mark`` every active particle in the band is only noted (its last step there) and
+        stays; ``take_captured()`` then lists the visitors. A scenario with a screen can
+        then run long calls instead of checking between short ones."""
         self.capture_zone = capture_zone(origin, e1, e2, radius_m, centre_rad, half_span_rad,
-                                         band_ratio, half_length_m)
+                                         band_ratio, half_length_m, mark)
         self._capture_arrays()
 
     def clear_capture_zone(self):
@@ -229,6 +230,8 @@ class Simulation:
         """The capture zone's arrays, for states of earlier versions or grown particle sets."""
         if getattr(self, "capture_zone", None) is None:
             self.capture_zone = np.zeros(0)
+        if self.capture_zone.shape[0] == core.CAPTURE_PARAMS - 1:   # before the mark mode
+            self.capture_zone = np.r_[self.capture_zone, core.CAPTURE_TAKE_FREE]
         n = self.n_particles
         cs = getattr(self, "captured_step", None)
         if cs is None or cs.shape != (n,):
@@ -237,8 +240,9 @@ class Simulation:
             self.captured_step[:min(n, old.shape[0])] = old[:n]
 
     def take_captured(self):
-        """Indices of the particles the capture zone took out since the last call (by step,
-        then index) and their step numbers."""
+        """Indices of the particles the capture zone took out (or, a marking zone, that
+        visited it) since the last call (by step, then index) and their (last) step
+        numbers."""
         self._capture_arrays()
         last = getattr(self, "_captured_taken", -1)
         idx = np.flatnonzero(self.captured_step > last)
@@ -1043,12 +1047,14 @@ HIST_WIDTH = 4  # contact history columns: tangential spring (3), touching flag 
 
 
 def capture_zone(origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio,
-                 half_length_m=math.inf):
+                 half_length_m=math.inf, mark=False):
     """The parameters of a capture zone (``core.CAPTURE_PARAMS``, ``core.in_capture_band``):
     a sphere is in it where its surface comes within ``band_ratio`` x its radius of the
     cylinder (radius ``radius_m`` about the axis e1 x e2 through ``origin``), inside the arc
     ``centre_rad`` +- ``half_span_rad`` (angles from e1 towards e2) and within
-    ``half_length_m`` of the origin along the axis. Bad values are refused by name."""
+    ``half_length_m`` of the origin along the axis. ``mark``: the zone notes the particles
+    that visit it and takes none out (``core.capture_free``). Bad values are refused by
+    name."""
     e1 = np.asarray(e1, float)
     e2 = np.asarray(e2, float)
     if e1.shape != (3,) or e2.shape != (3,) or not (np.all(np.isfinite(e1)) and np.all(np.isfinite(e2))):
@@ -1061,7 +1067,7 @@ def capture_zone(origin, e1, e2, radius_m, centre_rad, half_span_rad, band_ratio
     if not half_length_m > 0:
         raise ParameterError(f"half_length_m = {half_length_m} is outside the allowed range (0, inf] m")
     z = np.r_[np.asarray(origin, float).reshape(3), e1, e2, radius_m, centre_rad, half_span_rad,
-              band_ratio, half_length_m]
+              band_ratio, half_length_m, core.CAPTURE_MARK if mark else core.CAPTURE_TAKE_FREE]
     assert z.shape == (core.CAPTURE_PARAMS,)
     return z
 

@@ -11,6 +11,8 @@ rho0 + n v dt >= R - (1 + k) r. Checked:
 * two spheres joined by an intact bond fly through the band untouched; once their bond is
   broken (between calls, without a neighbour rebuild) both are taken out at the next step;
 * a checkpoint keeps the record and what has been taken;
+* a marking zone (``mark=True``) takes nothing out: it notes each visitor, bonded or not,
+  at every step it is in the band, and take_captured lists the visitors since the last call;
 * bad zones are refused by name.
 """
 import math
@@ -84,6 +86,38 @@ def test_free_sphere_is_taken_out_at_the_step_it_reaches_the_band(tmp_path):
     assert np.array_equal(back.captured_step, sim.captured_step)
     assert np.array_equal(back.capture_zone, sim.capture_zone)
     assert back.take_captured()[0].size == 0
+
+
+def test_a_marking_zone_notes_every_visitor_and_takes_none_out():
+    sim, _ = build()
+    sim.set_capture_zone((0, 0, 0), (1, 0, 0), (0, 0, 1), RC, CENTRE, HALF_SPAN, K, HALF_LEN,
+                         mark=True)
+    sim.run(N_HIT - 1, chunk_steps=7)
+    # the bonded pair, off the axis (larger rho), is in the band already; noted, not taken
+    assert sim.captured_step[0] == -1
+    assert sim.captured_step[3] == N_HIT - 1 and sim.captured_step[4] == N_HIT - 1
+    assert sim.take_captured()[0].tolist() == [3, 4]
+    sim.run(1)
+    assert sim.active.tolist() == [1, 1, 1, 1, 1]
+    assert sim.captured_step[0] == N_HIT                 # the same step as a take-out
+    assert sim.vel[0, 2] == -V                           # flies on
+    assert sim.captured_step[1] == -1 and sim.captured_step[2] == -1
+    # noted at every step in the band (a step's last visit counts)
+    sim.run(5)
+    assert sim.captured_step[0] == N_HIT + 5
+    idx, steps = sim.take_captured()
+    assert idx.tolist() == [0, 3, 4] and steps.tolist() == [N_HIT + 5] * 3
+    assert sim.take_captured()[0].size == 0                # nothing new since
+    sim.run(1)
+    assert sim.take_captured()[0].tolist() == [0, 3, 4]
+    assert sim.active.tolist() == [1, 1, 1, 1, 1]
+
+
+def test_a_zone_of_a_state_before_the_mark_mode_takes_free_spheres_out():
+    sim, _ = build()
+    sim.capture_zone = sim.capture_zone[:-1]             # as saved before the mode existed
+    sim.run(N_HIT)
+    assert sim.active.tolist() == [0, 1, 1, 1, 1]
 
 
 def test_without_a_zone_nothing_is_taken_out():

@@ -173,7 +173,7 @@ class FinesMixin:
             kb["impacts"] += int(use.sum())
             self.fines_impacts += int(use.sum())
             self.fines_bonded_contacts = getattr(self, "fines_bonded_contacts", 0) + int(bonded.sum())
-        cand = self._screen_candidates()
+        cand = self._screen_visitors()
         if cand.size == 0:
             return
         K = self.fines.classes.n
@@ -207,6 +207,15 @@ class FinesMixin:
             self.retained_kg += (rest[:, None] * self.fines_frac[gone]).sum(axis=0)
             kb["removed_kg"] += float(rest.sum())
             sim.mass[gone] = rest
+
+    def _screen_visitors(self):
+        """The elements at the screen: those the engine's marking zone noted since the last
+        call (every step of a long call), else those in its band now (the check between
+        short calls)."""
+        if not getattr(self, "engine_screen", False):
+            return self._screen_candidates()
+        idx, _ = self.sim.take_captured()
+        return idx[self.sim.active[idx] != 0]
 
     def _merge_into_neighbours(self, gone, mass_kg, vel_m_s):
         """Hand the material of elements leaving below the mass floor to the nearest elements

@@ -10,7 +10,7 @@ from model.engine.simulation import Simulation
 from model.parameters import RootModel, load_root_model
 from model.scenarios.mill.coarse_graining import resolution_model
 from model.scenarios.mill.feed import FeedMixin, feed_plan
-from model.scenarios.mill.fines import FinesMixin
+from model.scenarios.mill.fines import KINETICS_BIN_S, FinesMixin
 from model.scenarios.mill.geometry import (MillGeometry, SEGMENT_DIAMETER_M, SEGMENT_LENGTH_M,
                                            SHAFT_AXIS, build_parts, load_mill_geometry,
                                            rotation_about_y)
@@ -203,13 +203,21 @@ class HammerMill(FeedMixin, ScreenMixin, FinesMixin, RecordingMixin):
         the screen's capture band between two checks) where the screen is checked between
         calls, the rotor speed is changing (the speed is held over a call) or a segment is
         due or waiting at the inlet; else up to LONG_CALL_STEPS, ending when the next
-        segment falls due (the engine takes out what reaches the screen at every step)."""
+        segment falls due (the engine takes out what reaches the screen at every step, or
+        marks it: fines mode). In fines mode a long call also ends at the next boundary of
+        the kinetics bins (``KINETICS_BIN_S``; a call is booked to the bin it ends in)."""
         if not getattr(self, "engine_screen", False):
             return chunk
         t = self.sim.time_s
         if self._rpm_input is None and len(self.knots[0]) > 1 and t < self.knots[0][-1]:
             return chunk
         k = LONG_CALL_STEPS
+        if getattr(self, "fines_on", False):
+            n = (KINETICS_BIN_S * (math.floor(t / KINETICS_BIN_S + 1e-9) + 1) - t) / self.dt
+            to_bin = math.floor(n + 1e-9)
+            if to_bin < 1:            # within a step of the boundary: on to the one after
+                to_bin = math.floor(n + KINETICS_BIN_S / self.dt + 1e-9)
+            k = min(k, to_bin)
         if self.next_seg < len(self.due):
             if self.settings.feed_mode == "controlled":
                 # the call's feed is credited at its start (_feed_controlled): end this call

@@ -99,24 +99,29 @@ class ScreenMixin:
     """The screen methods of ``HammerMill`` (model.scenarios.mill.mill)."""
 
     def _screen_setup(self):
-        """The engine's capture zone for the screen (``Simulation.set_capture_zone``) where
-        it is exactly the test of ``_screen_candidates`` with single elements as powder:
-        fragments mode, ``powder_max_elements`` 1, the analytic arc screen."""
+        """The engine's capture zone for the arc screen (``Simulation.set_capture_zone``),
+        with the test of ``_screen_candidates`` at every step: in fragments mode with single
+        elements as powder (``powder_max_elements`` 1) it takes them out; in fines mode it
+        marks the elements that visit it, bonded or not, and their sub-aperture fines pass
+        at the end of the engine call (``_fines_step``). Either way the mill runs long
+        engine calls. An STL screen, larger powder or ``screen_in_engine=False``: checked
+        between short calls."""
         s = self.settings
         p = self.parts
-        self.engine_screen = bool(getattr(s, "screen_in_engine", False)
-                                  and s.screen_model == "fragments"
-                                  and int(s.powder_max_elements) == 1 and p.screen_mesh is None)
+        self.engine_screen = bool(getattr(s, "screen_in_engine", False) and p.screen_mesh is None
+                                  and (s.screen_model == "fines"
+                                       or int(s.powder_max_elements) == 1))
         if self.engine_screen:
-            self.sim.capture_zone = self._screen_zone()
+            self.sim.capture_zone = self._screen_zone(mark=s.screen_model == "fines")
 
-    def _screen_zone(self):
+    def _screen_zone(self, mark=False):
         """The arc screen as a capture zone: the chamber's cylinder about the shaft (y), the
-        angle atan2(z, x) within the screen's span."""
+        angle atan2(z, x) within the screen's span (``mark``: visits noted, nothing taken
+        out)."""
         p = self.parts
         return capture_zone((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
                             p.chamber_radius_m, p.screen_center_rad, p.screen_half_span_rad,
-                            self.settings.screen_capture_ratio)
+                            self.settings.screen_capture_ratio, mark=mark)
 
     def _screen_candidates(self):
         """Active elements within screen_capture_ratio x r of the screen."""

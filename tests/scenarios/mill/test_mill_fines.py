@@ -102,6 +102,44 @@ def test_mass_is_conserved_class_by_class_summed(run):
     assert np.all(m.sim.mass[act] >= m.settings.fines_mass_floor * m.mass_fed[act] * (1 - 1e-12))
 
 
+def test_fines_mode_runs_long_engine_calls(run):
+    from model.engine import core
+    m = run.mill
+    assert m.engine_screen and m.sim.capture_zone[14] == core.CAPTURE_MARK
+    assert m.sim.step > 100 * m.sim.engine_calls       # not the ~10-step chunks of a check
+
+
+def test_the_engine_marks_the_screen_visitors_and_their_fines_pass(tmp_path):
+    """The engine's capture zone marks every element at the screen at each step (bonded or
+    not) and at the end of the call the finest class of each visitor passes; an element
+    away from the screen keeps its fines."""
+    from model.scenarios.mill import HammerMill
+    with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+        m = HammerMill(None, MillSettings(n_segments=1, resolution_correction="none",
+                                          screen_model="fines"))
+    sim = m.sim
+    m.advance(m.due[0] + 5 * m.dt)                     # the segment is in the chute
+    K = m.fines.classes.n
+    act = np.flatnonzero(sim.active)
+    i, k = act[0], act[-1]
+    for e in (i, k):
+        sim.bond_intact[m.adj_bond[np.arange(m.adj_start[e], m.adj_start[e + 1])]] = 0
+        m.fines_frac[e] = 0.0
+        m.fines_frac[e, [0, K - 1]] = 0.5
+    mi, mk = sim.mass[i], sim.mass[k]
+    sim.pos[i] = [0.0, 0.0, -(m.parts.chamber_radius_m - sim.radius[i] * 1.1)]  # at the screen
+    sim.pos[k] = [m.parts.chamber_radius_m - sim.radius[k] * 1.1, 0.0, 0.0]     # at the side
+    sim.vel[[i, k]] = 0.0
+    m.advance(sim.time_s + 3 * m.dt)
+    assert sim.active[i] and sim.mass[i] == pytest.approx(0.5 * mi, rel=1e-12)
+    assert m.fines_frac[i, K - 1] == 0.0 and m.fines_frac[i, 0] == pytest.approx(1.0)
+    assert m.passed_kg[K - 1] == pytest.approx(0.5 * mi, rel=1e-12)
+    assert sim.active[k] and sim.mass[k] == mk and m.fines_frac[k, K - 1] == 0.5
+    led = m.fines_ledger()
+    assert led["chamber_kg"].sum() + led["passed_kg"].sum() == pytest.approx(
+        led["fed_kg"].sum(), rel=1e-12)
+
+
 def test_the_screen_model_is_checked():
     with pytest.raises(ParameterError, match="screen_model"):
         from model.scenarios.mill import HammerMill
