@@ -131,8 +131,11 @@ class FinesMixin:
         return ent[act]
 
     def _fines_step(self, dt_s=0.0, energy_J=0.0):
-        """Apply this chunk's impacts (the chunk ran ``dt_s`` and put ``energy_J`` into the
-        material), then let the fines of elements at the screen pass."""
+        """Apply this call's impacts (the call ran ``dt_s`` and put ``energy_J`` into the
+        material) and let the fines of the elements that were at the screen pass, in time
+        order per element: the impacts up to an element's last step at the screen, then its
+        pass, then its later impacts (a long engine call would otherwise pass fines made
+        after the element had left the screen); then the mass floor."""
         sim = self.sim
         log = sim.take_impacts()
         p, q = log["particle"], log["partner"]
@@ -146,6 +149,8 @@ class FinesMixin:
             kb["duration_s"] += dt_s
             kb["energy_J"] += energy_J
             kb["class_kg_s"] += (sim.mass[act][:, None] * self.fines_frac[act]).sum(axis=0) * dt_s
+        visitors, at_screen_step = self._screen_visitors()
+        use = early = np.zeros(len(p), bool)
         if len(p):
             # a contact between two elements joined by an intact bond is the piece's own
             # internal stress (its elements touch and part as it vibrates), not an impact
@@ -155,32 +160,51 @@ class FinesMixin:
                                    sim.bond_j[ok] * n + sim.bond_i[ok]])
             bonded = (q >= 0) & np.isin(p * n + np.maximum(q, 0), keys)
             use = ~bonded
-            hit = np.unique(p[use])
-            before = sim.mass[hit][:, None] * self.fines_frac[hit]
-            self.fines.apply(self.fines_frac, p[use], log["specific_energy_J_kg"][use])
-            change = (sim.mass[hit][:, None] * self.fines_frac[hit] - before).sum(axis=0)
-            kb["broken_kg"] += broken_from_change(change, self.fines.b)
-            # what each impact would break of a class, weighted by the element's mass: the
-            # impact-energy spectrum's selection rate, defined also for classes still empty
-            W = log["specific_energy_J_kg"][use][:, None]
-            fm = self.fines
-            sel = -np.expm1(-fm.f_x[None, :] * np.maximum(0.0, W - np.minimum(fm.w_min, 1e300)[None, :]))
-            kb["selection_kg"] += (sim.mass[p[use]][:, None] * sel).sum(axis=0)
-            # the impact energy (element mass x specific energy): the spectrum's total,
-            # independent of the law
-            kb["impact_energy_J"] = kb.get("impact_energy_J", 0.0) + float(
-                sim.mass[p[use]] @ log["specific_energy_J_kg"][use])
-            kb["impacts"] += int(use.sum())
-            self.fines_impacts += int(use.sum())
+            last = np.full(sim.n_particles, -1, np.int64)
+            last[visitors] = at_screen_step
+            early = log["step"] <= last[p]
             self.fines_bonded_contacts = getattr(self, "fines_bonded_contacts", 0) + int(bonded.sum())
-        cand = self._screen_visitors()
-        if cand.size == 0:
-            return
-        K = self.fines.classes.n
-        f = self.fines_frac[cand, K - 1]
-        sel = f > 0.0
+        self._apply_impacts(kb, log, use & early)
+        below = self._pass_fines(kb, visitors)
+        self._apply_impacts(kb, log, use & ~early)
+        if below is not None:
+            self._leave_below_floor(kb, *below)
+
+    def _apply_impacts(self, kb, log, sel):
+        """Grind the classes by the impacts ``sel`` of ``log`` (in their order) and book
+        them in the kinetics bin ``kb``."""
         if not sel.any():
             return
+        sim = self.sim
+        p = log["particle"][sel]
+        W = log["specific_energy_J_kg"][sel]
+        hit = np.unique(p)
+        before = sim.mass[hit][:, None] * self.fines_frac[hit]
+        self.fines.apply(self.fines_frac, p, W)
+        change = (sim.mass[hit][:, None] * self.fines_frac[hit] - before).sum(axis=0)
+        kb["broken_kg"] += broken_from_change(change, self.fines.b)
+        # what each impact would break of a class, weighted by the element's mass: the
+        # impact-energy spectrum's selection rate, defined also for classes still empty
+        fm = self.fines
+        s = -np.expm1(-fm.f_x[None, :] * np.maximum(0.0, W[:, None] - np.minimum(fm.w_min, 1e300)[None, :]))
+        kb["selection_kg"] += (sim.mass[p][:, None] * s).sum(axis=0)
+        # the impact energy (element mass x specific energy): the spectrum's total,
+        # independent of the law
+        kb["impact_energy_J"] = kb.get("impact_energy_J", 0.0) + float(sim.mass[p] @ W)
+        kb["impacts"] += int(p.size)
+        self.fines_impacts += int(p.size)
+
+    def _pass_fines(self, kb, cand):
+        """The finest class of the elements ``cand`` passes the screen: their masses and
+        inertias follow. Returns (the elements now below the mass floor, their masses), or
+        None."""
+        if cand.size == 0:
+            return None
+        sim = self.sim
+        K = self.fines.classes.n
+        sel = self.fines_frac[cand, K - 1] > 0.0
+        if not sel.any():
+            return None
         idx = cand[sel]
         m = sim.mass[idx]
         dm = m * self.fines_frac[idx, K - 1]
@@ -190,32 +214,40 @@ class FinesMixin:
         new_m = m - dm
         self.fines_frac[idx, K - 1] = 0.0
         self.fines_frac[idx] /= keep[:, None]
-        floor = self.settings.fines_mass_floor * self.mass_fed[idx]
-        out = new_m < floor
+        sim.mass[idx] = new_m
+        out = new_m < self.settings.fines_mass_floor * self.mass_fed[idx]
         stay = idx[~out]
-        sim.mass[stay] = new_m[~out]
         sim.inertia[stay] = self.inertia_fed[stay] * (new_m[~out] / self.mass_fed[stay])
-        if out.any():
-            gone = idx[out]
-            rest = new_m[out].copy()
-            vel = sim.vel[gone].copy()
-            sim.deactivate(gone)
-            self.fines_removed += int(gone.size)
-            if getattr(self.settings, "fines_floor_action", "remove") == "merge":
-                rest = self._merge_into_neighbours(gone, rest, vel)
-                kb["merged_kg"] = kb.get("merged_kg", 0.0) + float(new_m[out].sum() - rest.sum())
-            self.retained_kg += (rest[:, None] * self.fines_frac[gone]).sum(axis=0)
-            kb["removed_kg"] += float(rest.sum())
-            sim.mass[gone] = rest
+        if not out.any():
+            return None
+        return idx[out], new_m[out].copy()
+
+    def _leave_below_floor(self, kb, gone, rest):
+        """Elements below the mass floor leave the simulation; their material goes to the
+        nearest hold-up elements with room (merge) or is retained (remove)."""
+        sim = self.sim
+        vel = sim.vel[gone].copy()
+        sim.deactivate(gone)
+        self.fines_removed += int(gone.size)
+        total = float(rest.sum())
+        if getattr(self.settings, "fines_floor_action", "remove") == "merge":
+            rest = self._merge_into_neighbours(gone, rest, vel)
+            kb["merged_kg"] = kb.get("merged_kg", 0.0) + total - float(rest.sum())
+        self.retained_kg += (rest[:, None] * self.fines_frac[gone]).sum(axis=0)
+        kb["removed_kg"] += float(rest.sum())
+        sim.mass[gone] = rest
 
     def _screen_visitors(self):
-        """The elements at the screen: those the engine's marking zone noted since the last
-        call (every step of a long call), else those in its band now (the check between
-        short calls)."""
+        """The elements at the screen and the (last) step they were there: those the
+        engine's marking zone noted since the last call (every step of a long call), else
+        those in its band now (the check between short calls)."""
+        sim = self.sim
         if not getattr(self, "engine_screen", False):
-            return self._screen_candidates()
-        idx, _ = self.sim.take_captured()
-        return idx[self.sim.active[idx] != 0]
+            idx = self._screen_candidates()
+            return idx, np.full(idx.size, sim.step, np.int64)
+        idx, steps = sim.take_captured()
+        keep = sim.active[idx] != 0
+        return idx[keep], steps[keep]
 
     def _merge_into_neighbours(self, gone, mass_kg, vel_m_s):
         """Hand the material of elements leaving below the mass floor to the nearest elements

@@ -48,10 +48,12 @@ class MillSettings:
     resolution_correction: str = "auto"  # auto | none | require
     powder_max_elements: int = 1
     screen_capture_ratio: float = 0.5
-    screen_in_engine: bool = True        # fragments of one element at an arc screen: taken out by
-                                         # the engine after the step that brings them to it
-                                         # (long engine calls); False: checked between short
-                                         # calls (always so for fines, larger powder, STL screens)
+    screen_in_engine: bool = True        # the arc screen in the engine (long engine calls):
+                                         # fragments of one element are taken out after the
+                                         # step that brings them to it; fines mode: the
+                                         # visitors are marked, their fines pass at the call's
+                                         # end; False: checked between short calls (always so
+                                         # for larger powder and STL screens)
     analytic_rotor: bool = True          # True: the generated rotor as solids (hub cylinder,
                                          # hammer boxes); False: its triangle mesh (an STL
                                          # rotor always is; the same results within their

@@ -140,6 +140,43 @@ def test_the_engine_marks_the_screen_visitors_and_their_fines_pass(tmp_path):
         led["fed_kg"].sum(), rel=1e-12)
 
 
+def test_fines_made_after_an_elements_visit_to_the_screen_wait_for_its_next_visit(tmp_path):
+    """Within one engine call the impacts and screen visits are taken in time order per
+    element: fines made by an impact before the element's last step at the screen pass at
+    the call's end; fines made after it (the element had left the screen) stay. The call's
+    records are the engine's own: its impact log and the marking zone's steps."""
+    from model.scenarios.mill import HammerMill
+    law = tmp_path / "weak_law.json"
+    law.write_text(json.dumps(dict(law=dict(f_mat_kg_J_m=5.0, xWmin_J_m_kg=0.02,
+                                            progeny_exponent=1.0, class_ratio=2.0))))
+    with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+        m = HammerMill(None, MillSettings(n_segments=1, resolution_correction="none",
+                                          screen_model="fines", fines_law_file=str(law)))
+    sim = m.sim
+    m.advance(m.due[0] + 5 * m.dt)
+    K = m.fines.classes.n
+    act = np.flatnonzero(sim.active)
+    i, k = act[0], act[-1]              # i: hit after its visit; k: hit before its visit
+    m.fines_frac[[i, k]] = 0.0
+    m.fines_frac[[i, k], 0] = 1.0
+    mi, mk = sim.mass[i], sim.mass[k]
+    s0 = sim.step
+    sim._captured_taken = s0 - 10
+    sim.captured_step[:] = -1
+    sim.captured_step[i], sim.captured_step[k] = s0 - 5, s0 - 1
+    wall = -1                            # partner -1 - 0: the first wall (not a bonded pair)
+    i3 = np.array([[s0 - 3, k, wall], [s0 - 2, i, wall]], np.int64)
+    f2 = np.array([[40.0, 800.0], [40.0, 800.0]])
+    sim._impacts_pending = [(i3, f2, np.zeros(2))]
+    m._fines_step()
+    assert m.fines_frac[i, K - 1] > 0.01 and sim.mass[i] == mi        # made after: stays
+    assert m.fines_frac[k, K - 1] == 0.0 and sim.mass[k] < 0.99 * mk    # made before: passed
+    assert m.passed_kg[K - 1] == pytest.approx(mk - sim.mass[k], rel=1e-12)
+    led = m.fines_ledger()
+    assert led["chamber_kg"].sum() + led["passed_kg"].sum() == pytest.approx(
+        led["fed_kg"].sum(), rel=1e-12)
+
+
 def test_the_screen_model_is_checked():
     with pytest.raises(ParameterError, match="screen_model"):
         from model.scenarios.mill import HammerMill
