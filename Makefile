@@ -15,10 +15,8 @@ $(VENV_OK): requirements.txt
 run: $(VENV_OK)
 	$(PY) -m cosim.studies.main_job --out runs/main
 
-# the suite in TEST_WORKERS processes (pytest-xdist), a module per worker at a time
-TEST_WORKERS ?= 2
 test: $(VENV_OK)
-	$(PY) -m pytest -q -m "not slow" -n $(TEST_WORKERS) --dist loadfile tests
+	$(PY) -m pytest -q -m "not slow" tests
 
 test-slow: $(VENV_OK)
 	$(PY) -m pytest -q -m "slow" tests

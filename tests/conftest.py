@@ -7,9 +7,7 @@ The FMU's per-user cache (bundled model package, numba kernels, packings) is poi
 When a session will use the FMU, it is built and stepped once in a background process as
 soon as the tests are collected (``tests/warm_fmu.py``): on a fresh clone that compiles the
 bundle's kernels (~3 min of one core) while the first tests run, instead of inside the first
-FMU test; ``fmu_path`` waits for it and hands out the FMU it built. Under pytest-xdist
-(``make test`` runs two workers) the controller starts it and every worker waits for it; the
-modules that use the FMU run last."""
+FMU test; ``fmu_path`` waits for it and hands out the FMU it built."""
 import json
 import os
 import shutil
@@ -17,7 +15,6 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -36,30 +33,6 @@ def fmu_env(**extra):
 
 
 _WARM = {}
-#: the folder of the background warm-up, handed to pytest-xdist's workers (make test runs two)
-WARM_ENV = "ASTRAMILL_TEST_FMU_WARM"
-
-
-def _start_warm_up():
-    out = Path(tempfile.mkdtemp(prefix="astramill_fmu_"))
-    log = open(out / "warm.log", "w")
-    _WARM.update(out=out, log=log, proc=subprocess.Popen(
-        [sys.executable, str(REPO / "tests" / "warm_fmu.py"), str(out)], cwd=REPO,
-        env=fmu_env(), stdout=log, stderr=subprocess.STDOUT))
-    return out
-
-
-def _xdist_controller(config):
-    return (getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput")
-            and not config.option.collectonly)
-
-
-def pytest_configure(config):
-    """Under pytest-xdist the controller starts the warm-up (its workers each collect every
-    test, so none of them knows whether it will run an FMU test) and hands its folder to
-    the workers it is about to start."""
-    if _xdist_controller(config):
-        os.environ[WARM_ENV] = str(_start_warm_up())
 
 
 def pytest_collection_modifyitems(session, config, items):
@@ -73,12 +46,15 @@ def pytest_collection_modifyitems(session, config, items):
 
 
 def pytest_collection_finish(session):
-    """Without xdist: start the FMU's build and warm-up in the background if a collected
-    test needs it."""
-    if session.config.option.collectonly or os.environ.get(WARM_ENV) or "proc" in _WARM or \
-            not any("fmu_path" in getattr(item, "fixturenames", ()) for item in session.items):
+    """Start the FMU's build and warm-up in the background if a collected test needs it."""
+    if session.config.option.collectonly or not any(
+            "fmu_path" in getattr(item, "fixturenames", ()) for item in session.items):
         return
-    _start_warm_up()
+    out = Path(tempfile.mkdtemp(prefix="astramill_fmu_"))
+    log = open(out / "warm.log", "w")
+    _WARM.update(out=out, log=log, proc=subprocess.Popen(
+        [sys.executable, str(REPO / "tests" / "warm_fmu.py"), str(out)], cwd=REPO,
+        env=fmu_env(), stdout=log, stderr=subprocess.STDOUT))
 
 
 def pytest_sessionfinish(session):
@@ -91,27 +67,17 @@ def pytest_sessionfinish(session):
         shutil.rmtree(_WARM["out"], ignore_errors=True)
 
 
-def _wait_for_warm_up(out, timeout_s=900):
-    """The warm-up's exit status (its ``warm.rc`` file), None if it did not end in time or
-    died without one."""
-    proc = _WARM.get("proc")
-    rc_file = out / "warm.rc"
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if rc_file.exists():
-            return int(rc_file.read_text())
-        if proc is not None and proc.poll() is not None and not rc_file.exists():
-            return None
-        time.sleep(0.5)
-    return None
-
-
 @pytest.fixture(scope="session")
 def fmu_path(tmp_path_factory):
-    warm = os.environ.get(WARM_ENV) or (str(_WARM["out"]) if "out" in _WARM else None)
-    if warm:
-        built = Path(warm) / "AstragalusHammerMill.fmu"
-        if _wait_for_warm_up(Path(warm)) == 0 and built.exists():
+    proc = _WARM.get("proc")
+    if proc is not None:
+        try:
+            rc = proc.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = None
+        built = _WARM["out"] / "AstragalusHammerMill.fmu"
+        if rc == 0 and built.exists():
             return built
         # the warm-up failed: build here, so that a failing build reports itself
     out = tmp_path_factory.mktemp("fmu_build")

@@ -1,10 +1,8 @@
 """Build the FMU into OUT and step it once in a fresh process (started by conftest in the
-background): the bundle's numba kernels compile into the FMU cache the tests use. Its exit
-status goes into OUT/warm.rc, which the tests (in pytest-xdist's workers too) wait for.
+background): the bundle's numba kernels compile into the FMU cache the tests use.
 
     python tests/warm_fmu.py OUT
 """
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -32,18 +30,5 @@ def main(out):
                           cwd=out).returncode
 
 
-def run(out):
-    """``main``, then its exit status into OUT/warm.rc (written whole: the tests' processes
-    wait for that file)."""
-    rc = 1
-    try:
-        rc = main(out)
-    finally:
-        tmp = Path(out) / "warm.rc.tmp"
-        tmp.write_text(str(rc))
-        os.replace(tmp, Path(out) / "warm.rc")
-    return rc
-
-
 if __name__ == "__main__":
-    sys.exit(run(sys.argv[1]))
+    sys.exit(main(sys.argv[1]))

@@ -1,6 +1,9 @@
-"""The whole discrepancy workflow on the small design, with full DEM runs: a hidden
-loading-speed effect is found, named and added (the gap shrinks), data without a hidden
-effect give no disagreement. The default design, every effect at typical strength: slow."""
+"""The whole discrepancy workflow with full DEM runs, all slow (``make test-slow``): on the
+small design a hidden loading-speed effect is found, named and added (the gap shrinks) and
+data without a hidden effect give no disagreement (191 s of a 1,090 s ``make test`` in
+session 17, moved to keep the suite within its budget; the workflow's parts are tested in
+the other test_discrepancy_* modules); on the default design every effect at typical
+strength."""
 import csv
 import json
 import os
@@ -36,6 +39,7 @@ def _run(tmp, store, effect, strength, seed, design="small", seeds=SEEDS, mill_s
     return res, json.loads((out / "verdict.json").read_text()), out
 
 
+@pytest.mark.slow
 def test_hidden_rate_effect_is_named_and_added(tmp_path, store):
     res, v, out = _run(tmp_path, store, "rate_dependent_strength", 3.0, 0)
     assert v["status"] == "named", v["candidates"]
@@ -58,6 +62,7 @@ def test_hidden_rate_effect_is_named_and_added(tmp_path, store):
     assert set(v["candidates"]) == {"base_refit", *effects.EFFECTS}
 
 
+@pytest.mark.slow
 def test_no_hidden_effect_gives_no_disagreement(tmp_path, store):
     res, v, out = _run(tmp_path, store, "none", 1.0, 1)
     assert v["status"] == "no_disagreement", v["candidates"]
