@@ -58,7 +58,8 @@ discharged. With single elements as powder and the arc screen (the default;
 is within the band (``Simulation.set_capture_zone``), so the mill runs long engine calls;
 in fines mode it marks the elements that visit the band at every step, and their
 sub-aperture fines pass at the end of the call; otherwise (larger powder, STL screens) the
-screen is checked between calls short enough that no element crosses the band unseen. Larger fragments stay and are hit again. Breakage rate (the study's eq. 5):
+screen is checked between calls short enough that no element crosses the band unseen.
+Larger fragments stay and are hit again. Breakage rate (the study's eq. 5):
 eta = m1 / m0, m1 = powder mass (discharged + still in the chamber), m0 = the batch's mass
 (batch mode, as in the study) or the mass fed so far (rate mode); ``eta_discharged`` counts
 only the discharged powder, ``eta_fed`` divides by the mass fed so far in both modes. Bonds

@@ -19,11 +19,16 @@ numba.set_num_threads(1)
 DURATION = 0.04
 
 
-def _weak_run(out, **kw):
-    """A weak material (thresholds of 7-40 J/kg) so that a short run makes fines."""
-    law = out / "weak_law.json"
+def _weak_law(folder):
+    """A weak material's fines law (thresholds of 7-40 J/kg), so that a short run makes fines."""
+    law = folder / "weak_law.json"
     law.write_text(json.dumps(dict(law=dict(f_mat_kg_J_m=5.0, xWmin_J_m_kg=0.02,
                                             progeny_exponent=1.0, class_ratio=2.0))))
+    return law
+
+
+def _weak_run(out, **kw):
+    law = _weak_law(out)
     s = MillSettings(duration_s=DURATION, n_segments=1, output_every_s=0.002,
                      snapshot_times_s=[], fragment_times_s=[DURATION],
                      resolution_correction="none", screen_model="fines",
@@ -146,9 +151,7 @@ def test_fines_made_after_an_elements_visit_to_the_screen_wait_for_its_next_visi
     the call's end; fines made after it (the element had left the screen) stay. The call's
     records are the engine's own: its impact log and the marking zone's steps."""
     from model.scenarios.mill import HammerMill
-    law = tmp_path / "weak_law.json"
-    law.write_text(json.dumps(dict(law=dict(f_mat_kg_J_m=5.0, xWmin_J_m_kg=0.02,
-                                            progeny_exponent=1.0, class_ratio=2.0))))
+    law = _weak_law(tmp_path)
     with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
         m = HammerMill(None, MillSettings(n_segments=1, resolution_correction="none",
                                           screen_model="fines", fines_law_file=str(law)))
