@@ -83,8 +83,8 @@ INPUTS = [
 OUTPUTS = [
     ("breakage_rate", "Real", "1", 0.0, 1.0,
      "the study's breakage rate eta over the mass fed so far (0 before any feed): with "
-     "screen_model 'fines', the mass through the 0.5 mm screen (sub-grid fines law); with "
-     "'fragments' (default), fragments of at most one element (README)"),
+     "screen_model 'fines' (default), the mass through the 0.5 mm screen (sub-grid fines "
+     "law); with 'fragments', fragments of at most one element (README)"),
     ("breakage_rate_fragments", "Real", "1", 0.0, 1.0,
      "fragment-based measure, either screen model: fragments of at most one element (or passed "
      "whole) over the batch's mass"),
@@ -138,10 +138,11 @@ PARAMETERS = [
     ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.3,
      "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.3: "
      "within the seed scatter of 0.15 at half the steps, README 'Mill speed')"),
-    ("screen_model", "String", "", None, None, "fragments",
-     "what passes the screen: 'fragments' (fragments of at most one element pass whole) or "
-     "'fines' (only material finer than the aperture, by the sub-grid fines law of "
-     "model/parameters/fines_law.json; breakage_rate is then the mass through the screen)"),
+    ("screen_model", "String", "", None, None, "fines",
+     "what passes the screen: 'fines' (default: only material finer than the aperture, by "
+     "the sub-grid fines law of model/parameters/fines_law.json; breakage_rate is the mass "
+     "through the screen over the mass fed) or 'fragments' (fragments of at most one "
+     "element pass whole; the measure before session 18)"),
     ("fines_law_file", "String", "", None, None, "",
      "fines law JSON for screen_model 'fines' (model.laws.fines: f_mat, xW_min, progeny "
      "exponent, class ratio; one law for every element size, or entries per element radius); "
@@ -518,7 +519,7 @@ def build_mill(values, log=None):
                      threads=int(v["threads"]) or None, duration_s=math.inf,
                      output_every_s=1.0, geometry_changes=changes,
                      time_step_fraction=float(v["time_step_fraction"]),
-                     screen_model=str(v.get("screen_model") or "fragments"),
+                     screen_model=str(v.get("screen_model") or "fines"),
                      fines_law_file=str(v.get("fines_law_file") or "") or None,
                      rotational_inertia_scale=(float(v["rotational_inertia_scale"])
                                                if float(v["rotational_inertia_scale"]) > 0 else "auto"))

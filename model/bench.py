@@ -9,8 +9,12 @@ Cases
   platens; 2,000 steps timed after a warm-up.
 - loose_contacts: the same particles, unbonded, falling under gravity into a box.
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
-- mill: the hammer mill at its default resolution; prints the real-time factor and the
-  step's profile (microseconds per kernel, ``model.engine.profile``).
+- mill: the hammer mill at its default resolution with the fragment screen model (issue 15's
+  definition, unchanged since: fragments of one element pass whole); prints the real-time
+  factor and the step's profile (microseconds per kernel, ``model.engine.profile``).
+- mill_fines: the same with the mill's default screen model since session 18, the sub-grid
+  fines (impacts logged, the screen's visits marked in the engine, fines passed at each
+  engine call's end), measured in the same run for the side-by-side comparison.
 - mill_mesh_rotor: the same with the rotor as its triangle mesh (``analytic_rotor=False``,
   as an STL rotor is), for a side-by-side comparison with ``mill`` (``--cases
   mill,mill_mesh_rotor``).
@@ -62,7 +66,8 @@ FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0,  # bef
                    screen_in_engine=False)
 
 
-def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=True):
+def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=True,
+               screen_model="fragments"):
     """Hammer mill at the default resolution (model.scenarios.mill): the study's batch
     of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
     (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
@@ -73,6 +78,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
         warnings.simplefilter("ignore", RuntimeWarning)
         mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1,
                                              analytic_rotor=analytic_rotor,
+                                             screen_model=screen_model,
                                              **(FORMER_MILL if former else {})))
     sim = mill.sim
     if former:
@@ -100,6 +106,8 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
           f"{inside_us:.1f}, outside it: feed, screen, snapshots, Python {step_us - inside_us:.1f}; "
           f"{calls} engine calls)", file=sys.stderr, flush=True)
     case = "mill_former" if former else ("mill" if analytic_rotor else "mill_mesh_rotor")
+    if screen_model == "fines":
+        case = "mill_fines"
     return dict(case=case, particles=round(n), bonds=int(sim.n_intact_bonds), threads=threads,
                 steps=steps, wall_s=round(wall, 3), particle_steps_per_s=round(n * steps / wall),
                 bond_steps_per_s=round(sim.n_intact_bonds * steps / wall),
@@ -135,9 +143,10 @@ def bench_case(case, threads, steps=2000, warmup=200):
     numba.set_num_threads(threads)
     if case == "mill_reduced":
         return _mill_reduced_case()
-    if case in ("mill", "mill_former", "mill_mesh_rotor"):
+    if case in ("mill", "mill_former", "mill_mesh_rotor", "mill_fines"):
         return _mill_case(threads, former=case == "mill_former",
-                          analytic_rotor=case == "mill")  # the former rotor: its mesh
+                          analytic_rotor=case in ("mill", "mill_fines"),  # former: its mesh
+                          screen_model="fines" if case == "mill_fines" else "fragments")
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
@@ -164,7 +173,7 @@ def bench_case(case, threads, steps=2000, warmup=200):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m model.bench")
     ap.add_argument("--cases", default="bonded_cylinder,loose_contacts,compression_test,mill,"
-                                       "mill_former,mill_reduced")
+                                       "mill_fines,mill_former,mill_reduced")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)

@@ -90,7 +90,11 @@ def run_mill_batch(inputs):
     every = float(np.min(np.diff(np.r_[0.0, times])))
     s = MillSettings(rotor_speed_rpm=st["rotor_speed_rpm"], n_segments=int(st["n_segments"]),
                      duration_s=float(st["duration_s"]), output_every_s=every / 2,
-                     seed=int(inputs["seed"]), snapshot_times_s=[], fragment_times_s=[])
+                     seed=int(inputs["seed"]), snapshot_times_s=[], fragment_times_s=[],
+                     # the candidate effects act on the bonds, so the experiment's breakage
+                     # rate is the fragment measure (its data were made with it); "fines"
+                     # adds a separately fitted sub-grid law between effect and output
+                     screen_model=str(st.get("screen_model", "fragments")))
     coarse, _ = resolution_model(root, element_radius(root, s), s.resolution_correction,
                                  log=lambda *a: None)
     coarse = scaled_root(coarse, float(st.get("strength_scale", 1.0)), coarse.effects)

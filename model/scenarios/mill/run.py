@@ -193,7 +193,7 @@ def main(argv=None):
     ap.add_argument("--screen-stl", help="screen STL (closed thin solid)")
     ap.add_argument("--stl-units", default="mm", choices=("m", "mm"))
     ap.add_argument("--inlet", type=str, default=None, help="segment release point x,y,z in m")
-    ap.add_argument("--screen-model", default="fragments", choices=("fragments", "fines"),
+    ap.add_argument("--screen-model", default="fines", choices=("fragments", "fines"),
                     help="what passes the screen: small fragments whole, or sub-aperture fines")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None)

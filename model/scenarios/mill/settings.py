@@ -58,8 +58,11 @@ class MillSettings:
                                          # hammer boxes); False: its triangle mesh (an STL
                                          # rotor always is; the same results within their
                                          # seed scatter, README "speed, sixth round")
-    screen_model: str = "fragments"      # fragments: small fragments pass whole (former);
-                                         # fines: only sub-aperture fines pass (fines.py)
+    screen_model: str = "fines"          # fines: only material finer than the screen's
+                                         # aperture passes (the sub-grid fines law, fines.py:
+                                         # eta = mass through the screen / mass fed);
+                                         # fragments: fragments of one element pass whole
+                                         # (the measure before session 18)
     fines_law_file: str = None           # None: model/parameters/fines_law.json
     fines_mass_floor: float = 0.25       # fines: an element below this share of its fed mass
                                          # leaves the simulation; its rest:

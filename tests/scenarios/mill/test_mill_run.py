@@ -1,6 +1,7 @@
-"""A short batch run of the hammer mill: mass conservation at every output time, eta never
-decreasing, power = torque x angular speed, the energy against the engine's wall-work
-ledger, outputs (CSV with units, size distributions, VTK), and the screen's powder rule."""
+"""A short batch run of the hammer mill (its default screen model, the sub-grid fines): mass
+conservation at every output time, eta never decreasing, power = torque x angular speed, the
+energy against the engine's wall-work ledger, outputs (CSV with units, size distributions,
+VTK); and the fragment screen model's powder rule on a short run of its own."""
 import csv
 import math
 import sys
@@ -30,6 +31,25 @@ def run(tmp_path_factory):
     with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
         res = run_mill(None, s, out)
     return res, out
+
+
+@pytest.fixture(scope="module")
+def run_fragments():
+    """The fragment screen model (fragments of one element pass whole): one segment, 20 ms."""
+    s = MillSettings(duration_s=0.02, n_segments=1, screen_model="fragments",
+                     snapshot_times_s=[], fragment_times_s=[], resolution_correction="none")
+    with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+        res = run_mill(None, s)
+    return res, None
+
+
+def test_the_default_screen_model_is_the_mass_through_the_screen(run):
+    res, _ = run
+    assert res.mill.settings.screen_model == "fines"
+    s = res.series
+    np.testing.assert_allclose(s["eta"], s["fines_passed_kg"] / np.maximum(s["fed_mass_kg"], 1e-300),
+                               rtol=1e-12, atol=0)
+    assert s["eta"][-1] > 0 and s["eta_fragments"][-1] > s["eta"][-1]
 
 
 def test_mass_conservation_at_every_output_time(run):
@@ -89,7 +109,9 @@ def test_outputs_written(run):
         assert col in head
     frag = list(csv.DictReader(open(out / f"fragments_t{DURATION:.4f}s.csv")))
     m = sum(float(r["mass_kg"]) for r in frag)
-    assert m == pytest.approx(res.series["fed_mass_kg"][-1], rel=1e-9)
+    # the elements' fragments hold what has not passed the screen as fines
+    assert m == pytest.approx(res.series["fed_mass_kg"][-1] - res.series["fines_passed_kg"][-1],
+                              rel=1e-9)
     assert float(frag[-1]["cumulative_mass_fraction"]) == pytest.approx(1.0)
     vtk = out / "vtk"
     assert (vtk / "mill.pvd").exists()
@@ -100,11 +122,11 @@ def test_outputs_written(run):
     assert res.summary["real_time_factor"] > 0
 
 
-def test_engine_takes_out_free_elements_at_the_screen_in_the_step_they_reach_it(run):
-    """The default screen: the engine's capture zone (arc screen, single elements as
+def test_engine_takes_out_free_elements_at_the_screen_in_the_step_they_reach_it(run_fragments):
+    """The fragment screen model: the engine's capture zone (arc screen, single elements as
     powder) takes a free element out in the step after it is put at the screen, the mill
     books it as discharged; a free element at the side of the chamber stays."""
-    res, _ = run
+    res, _ = run_fragments
     mill = res.mill
     sim = mill.sim
     parts = mill.parts
@@ -135,7 +157,8 @@ def test_mill_runs_long_engine_calls_only_when_nothing_is_due():
     from model.scenarios.mill.mill import LONG_CALL_STEPS
     with pytest.warns(RuntimeWarning):
         m = HammerMill(None, MillSettings(n_segments=2, batch_interval_s=0.01,
-                                          resolution_correction="none"))
+                                          resolution_correction="none",
+                                          screen_model="fragments"))
     assert m.engine_screen
     chunk = 20
     m.next_seg = 1
@@ -168,10 +191,10 @@ def test_mill_runs_long_engine_calls_only_when_nothing_is_due():
     assert m._call_steps(chunk) == chunk
 
 
-def test_screen_passes_powder_only(run):
-    """The screen checked between short engine calls (``screen_in_engine=False``; also
-    for larger powder, fines and STL screens)."""
-    res, _ = run
+def test_screen_passes_powder_only(run_fragments):
+    """The fragment screen model checked between short engine calls (``screen_in_engine=False``;
+    also for larger powder and STL screens)."""
+    res, _ = run_fragments
     mill = res.mill
     mill.engine_screen = False
     mill.sim.clear_capture_zone()
