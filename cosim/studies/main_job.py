@@ -5,7 +5,7 @@
    written it), compared with the measured F_R = 1451.8 N, L = 4.43 mm.
 2. A short batch mill run with that root (time series, plots, VTK).
 3. The mill as an FMU (built when missing) and two studies through it, on a small
-   configuration (one segment, 40 ms per run): a rotor-speed sweep and the casadi
+   configuration (one segment, 100 ms per run): a rotor-speed sweep and the casadi
    optimisation of the speed (least specific energy for a breakage rate under a power
    limit), verified in the FMU with fresh seeds; then the study's 30 s through the FMU's
    reduced fidelity (the batch grinding equation with the DEM's kinetics).
@@ -21,9 +21,10 @@ from pathlib import Path
 from cosim.studies.compression import MEASURED, plot_curve
 
 
-# the FMU studies' small configuration: one segment fed at 1 kg/s, 40 ms per run
-FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.04, feed_mass_kg=0.005,
-                parameters={"segment_pool": 1}, eta_required=0.25, power_limit_W=450.0,
+# the FMU studies' small configuration: one segment fed at 1 kg/s, 100 ms per run (the
+# breakage rate is the mass through the 0.5 mm screen: the first fines pass at ~20 ms)
+FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.1, feed_mass_kg=0.005,
+                parameters={"segment_pool": 1}, eta_required=0.25, power_limit_W=400.0,
                 # the surrogate constraints tightened by 2 standard errors of the verification
                 # mean: at an active limit the FMU's mean falls on either side of it about
                 # equally often, and a recommended speed must meet the limit in the FMU
@@ -37,7 +38,7 @@ def fmu_studies(out):
     d = FMU_DEMO
     t = time.time()
     print("3/3 the mill as an FMU: build, a rotor-speed sweep through it and the casadi speed "
-          "optimisation (one segment, 40 ms per run; the first use compiles the FMU's kernels, "
+          "optimisation (one segment, 100 ms per run; the first use compiles the FMU's kernels, "
           "about 80 s) ...")
     from fmu.build import ensure_built
     ensure_built(mill_sweep.FMU_DEFAULT.parent, log=lambda m: print(f"   {m}"))

@@ -590,7 +590,7 @@ def plot_eta_time(out, store, todo, records, path):
     return path
 
 
-def run(root, out_dir, duration_s=0.06):
+def run(root, out_dir, duration_s=0.1):
     """Short batch run at 2840 r/min for ``make run``; returns its summary's final row."""
     from model.scenarios.mill import MillSettings, run_mill
     res = run_mill(root, MillSettings(duration_s=duration_s, progress=True), out_dir, log=print)

@@ -48,7 +48,8 @@ def test_simulate_fmu_with_an_input_table(fmu_path, tmp_path):
 
 def test_outputs_respond_in_the_physical_direction(fmu_path, tmp_path):
     """Same feed pulse at 1500 and 3500 r/min, and a run with no feed: more speed gives more
-    shaft energy and faster breakage; no feed gives no fed mass, no power, no breakage."""
+    shaft energy, more mass through the screen and faster breakage into fragments; no feed
+    gives no fed mass, no power, no breakage."""
     code = f"""
     import json
     from cosim.fmu_driver import run_fmpy
@@ -59,7 +60,8 @@ def test_outputs_respond_in_the_physical_direction(fmu_path, tmp_path):
                (0.003, {{"feed_rate_kg_s": 0.0}})]
         r = run_fmpy({str(fmu_path)!r}, {SMALL!r}, inp, stop_time_s=0.03, step_s=1e-3)
         out[str(rpm)] = {{k: r[k][-1].item() for k in ("breakage_rate", "energy_J", "fed_mass_kg",
-                         "shaft_power_W", "intact_bond_fraction", "chamber_mass_kg")}}
+                         "shaft_power_W", "intact_bond_fraction", "chamber_mass_kg",
+                         "breakage_rate_fragments")}}
         out[str(rpm)]["status"] = r["status"]
     print(json.dumps(out))
     """
@@ -70,7 +72,9 @@ def test_outputs_respond_in_the_physical_direction(fmu_path, tmp_path):
     assert none["chamber_mass_kg"] == 0
     assert slow["fed_mass_kg"] == fast["fed_mass_kg"] > 0
     assert fast["energy_J"] > 2 * slow["energy_J"] > 0
-    assert fast["breakage_rate"] > slow["breakage_rate"] + 0.1
+    # the mass through the screen (the default screen model) and the fragment measure
+    assert fast["breakage_rate"] > slow["breakage_rate"]
+    assert fast["breakage_rate_fragments"] > slow["breakage_rate_fragments"] + 0.1
     assert fast["intact_bond_fraction"] < slow["intact_bond_fraction"]
 
 
@@ -139,18 +143,21 @@ def test_any_communication_step_size(fmu_path, tmp_path):
     assert out[-1]["fed_mass_kg"] > 0
 
 
-def test_the_fines_screen_model_reports_the_mass_through_the_screen(fmu_path, tmp_path):
-    """screen_model = 'fines' in fmpy: breakage_rate is the mass through the screen over the
-    fed mass (the discharged mass), never decreasing; the fragment measure is reported
-    beside it (a screen model outside the two: test_fmu_errors)."""
+def test_the_default_screen_model_reports_the_mass_through_the_screen(fmu_path, tmp_path):
+    """The FMU's default screen model in fmpy is the sub-grid fines: breakage_rate is the mass
+    through the screen over the fed mass (the discharged mass), never decreasing, and the
+    fragment measure is reported beside it; screen_model = 'fragments' reports that measure
+    as the breakage rate (a screen model outside the two: test_fmu_errors)."""
     code = f"""
     import json
     from cosim.fmu_driver import run_fmpy
     inp = [(0.0, {{"rotor_speed_rpm": 3500.0, "feed_rate_kg_s": 1.0}}), (0.003, {{"feed_rate_kg_s": 0.0}})]
-    r = run_fmpy({str(fmu_path)!r}, dict({SMALL!r}, screen_model="fines"), inp, stop_time_s=0.06,
-                 step_s=2e-3)
-    r = {{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items() if k != "log"}}
-    print(json.dumps(dict(r=r)))
+    r = run_fmpy({str(fmu_path)!r}, {SMALL!r}, inp, stop_time_s=0.06, step_s=2e-3)
+    f = run_fmpy({str(fmu_path)!r}, dict({SMALL!r}, screen_model="fragments"), inp,
+                 stop_time_s=0.02, step_s=2e-3)
+    r, f = ({{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in x.items() if k != "log"}}
+            for x in (r, f))
+    print(json.dumps(dict(r=r, f=f)))
     """
     out, _ = run_script(code, tmp_path)
     r = out["r"]
@@ -161,6 +168,10 @@ def test_the_fines_screen_model_reports_the_mass_through_the_screen(fmu_path, tm
     assert np.all(np.diff(eta) >= -1e-12)
     np.testing.assert_allclose(eta[fed > 0], passed[fed > 0] / fed[fed > 0], rtol=1e-9)
     assert np.all(np.array(r["breakage_rate_fragments"]) >= 0)
+    assert r["breakage_rate_fragments"][-1] > eta[-1]  # 3 mm fragments come before fines
+    f = out["f"]
+    assert f["breakage_rate_fragments"][-1] > 0
+    np.testing.assert_array_equal(f["breakage_rate"], f["breakage_rate_fragments"])
 
 
 def test_the_reduced_fidelity_runs_the_study_horizon_and_matches_the_library(fmu_path, tmp_path):

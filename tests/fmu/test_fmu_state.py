@@ -26,29 +26,31 @@ def drive(inst, k0, k1, out):
 def test_get_set_state_rolls_back_a_step_exactly(fmu_path, tmp_path):
     code = COMMON + textwrap.dedent(f"""
     inst = FmpyInstance({str(fmu_path)!r}, "m", {{"segment_pool": 2}})
-    drive(inst, 0, 18, [])
+    drive(inst, 0, 30, [])
     s = inst.fmu.getFMUstate()
-    first = drive(inst, 18, 22, [])
+    first = drive(inst, 30, 34, [])
     inst.fmu.setFMUstate(s)
-    inst.t = 0.018
-    again = drive(inst, 18, 22, [])
+    inst.t = 0.030
+    again = drive(inst, 30, 34, [])
     inst.fmu.setFMUstate(s)  # a state can be restored more than once
-    inst.t = 0.018
-    third = drive(inst, 18, 22, [])
+    inst.t = 0.030
+    third = drive(inst, 30, 34, [])
     inst.fmu.freeFMUstate(s)
-    # serialize at 22 ms and continue to 26 ms here; a new instance continues from the bytes
+    # serialize at 34 ms and continue to 38 ms here; a new instance continues from the bytes
     s2 = inst.fmu.getFMUstate()
     data = inst.fmu.serializeFMUstate(s2)
     inst.fmu.freeFMUstate(s2)
     open("state.bin", "wb").write(bytes(data))
-    cont = drive(inst, 22, 26, [])
+    cont = drive(inst, 34, 38, [])
     inst.free()
     print(json.dumps(dict(first=first, again=again, third=third, cont=cont, nbytes=len(data))))
     """)
     out, _ = run_script(code, tmp_path)
     assert out["first"] == out["again"] == out["third"]
     assert out["first"][-1]["energy_J"] > out["first"][0]["energy_J"] > 0  # the mill does run
-    assert out["first"][0]["breakage_rate"] > 0
+    # the mill's default screen model: fines pass the screen within the restored steps, so
+    # the restore carries the elements' size classes and the screen's bookkeeping too
+    assert out["first"][-1]["breakage_rate"] > out["first"][0]["breakage_rate"] > 0
     # a new instance in a fresh process, from the serialized bytes
     code2 = COMMON + textwrap.dedent(f"""
     inst = FmpyInstance({str(fmu_path)!r}, "fresh", {{"segment_pool": 2}})
@@ -56,8 +58,8 @@ def test_get_set_state_rolls_back_a_step_exactly(fmu_path, tmp_path):
     s = inst.fmu.deSerializeFMUstate(data)
     inst.fmu.setFMUstate(s)
     inst.fmu.freeFMUstate(s)
-    inst.t = 0.022
-    cont = drive(inst, 22, 26, [])
+    inst.t = 0.034
+    cont = drive(inst, 34, 38, [])
     inst.free()
     print(json.dumps(dict(cont=cont)))
     """)
