@@ -34,8 +34,10 @@ def main(argv=None, evaluate=None) -> int:
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--problems", default=",".join(PROBLEMS),
                     help=f"comma-separated subset of {','.join(PROBLEMS)}")
-    ap.add_argument("--eta-required", type=float, default=0.6)
-    ap.add_argument("--power-limit", type=float, default=1200.0, help="W")
+    # defaults for the batch at 0.2 s with the default screen model (the mass through the
+    # screen: 0.35 at 2840 r/min, 1.4 kW; 0.55 at 3500 r/min, 1.9 kW; README)
+    ap.add_argument("--eta-required", type=float, default=0.3)
+    ap.add_argument("--power-limit", type=float, default=1600.0, help="W")
     ap.add_argument("--at-time", type=float, default=0.2, help="s")
     ap.add_argument("--rpm-min", type=float, default=1500.0)
     ap.add_argument("--rpm-max", type=float, default=3600.0)
