@@ -24,7 +24,7 @@ from cosim.studies.compression import MEASURED, plot_curve
 # the FMU studies' small configuration: one segment fed at 1 kg/s, 100 ms per run (the
 # breakage rate is the mass through the 0.5 mm screen: the first fines pass at ~20 ms)
 FMU_DEMO = dict(rpms=(2000.0, 2750.0, 3500.0), horizon_s=0.1, feed_mass_kg=0.005,
-                parameters={"segment_pool": 1}, eta_required=0.25, power_limit_W=400.0,
+                parameters={"segment_pool": 1}, eta_required=0.2, power_limit_W=450.0,
                 # the surrogate constraints tightened by 2 standard errors of the verification
                 # mean: at an active limit the FMU's mean falls on either side of it about
                 # equally often, and a recommended speed must meet the limit in the FMU
