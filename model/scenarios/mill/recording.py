@@ -149,10 +149,25 @@ class RecordingMixin:
         return row, (lab, sizes, masses)
 
     def size_distribution(self, frag=None):
-        """Fragment size distribution (chamber + discharged powder) in element-count classes."""
+        """Size distribution by mass, finest first; each row's ``part`` says what it holds.
+
+        - ``fragments``: element-scale fragments (chamber + discharged powder) in
+          element-count classes (1, 2-3, 4-7, ... elements; d_eq the diameter of a sphere of
+          that mass at the bulk density);
+        - with the fines screen model, also the material finer than an element (its size
+          classes, ``model.laws.fines.size_classes``): ``passed`` (through the screen),
+          ``sub-grid`` (inside the chamber's elements, and retained below the mass floor).
+          A fragment row then holds only its elements' material of the element class, so
+          the rows sum to the mass fed (tested)."""
         lab, sizes, masses = frag if frag is not None else self.fragments()
-        sizes = list(sizes[sizes > 0])
-        mass = list(masses[masses > 0])
+        fines = getattr(self, "fines_on", False)
+        act = lab >= 0
+        if fines and act.any():   # only the element class's material in the fragment rows
+            w = self.sim.mass[act] * self.fines_frac[act, 0]
+            masses = np.bincount(lab[act], weights=w, minlength=masses.size)
+        keep = sizes > 0
+        sizes = list(sizes[keep])
+        mass = list(masses[keep])
         m_el = float(np.mean(self.sim.mass))
         sizes += self.discharged_fragment_sizes
         mass += self.discharged_fragment_masses
@@ -164,16 +179,34 @@ class RecordingMixin:
             edges.append(edges[-1] * 2)
         edges = np.array(edges + [edges[-1] * 2])
         rho = float(self.root.specimen["bulk_density_kg_m3"])
-        total = mass.sum() if mass.size else 1.0
         rows = []
-        cum = 0.0
+        if fines:
+            led = self.fines_ledger()
+            up = self.fines.classes.upper_m
+            K = self.fines.classes.n
+            sub = led["chamber_kg"] + led["retained_kg"]
+            rows.append(dict(part="passed", elements_min=0, elements_max=0, d_eq_min_mm=0.0,
+                             d_eq_max_mm=1e3 * up[K - 1], n_fragments=0,
+                             mass_kg=float(led["passed_kg"].sum())))
+            for k in range(K - 1, 0, -1):
+                rows.append(dict(part="sub-grid", elements_min=0, elements_max=0,
+                                 d_eq_min_mm=1e3 * up[k + 1] if k + 1 < K else 0.0,
+                                 d_eq_max_mm=1e3 * up[k],
+                                 n_fragments=0, mass_kg=float(sub[k])))
+            # element-class material retained below the floor: in the single-element row
+            retained0 = float(led["retained_kg"][0])
         for lo, hi in zip(edges[:-1], edges[1:]):
             sel = (sizes >= lo) & (sizes < hi)
-            m = float(mass[sel].sum())
-            cum += m
-            d = lambda ne: (6 * ne * m_el / (math.pi * rho)) ** (1 / 3) * 1e3
-            rows.append(dict(elements_min=int(lo), elements_max=int(hi - 1),
+            d = lambda ne: (6 * ne * m_el / (math.pi * rho)) ** (1 / 3) * 1e3  # noqa: E731
+            rows.append(dict(part="fragments", elements_min=int(lo), elements_max=int(hi - 1),
                              d_eq_min_mm=d(lo), d_eq_max_mm=d(hi - 1),
-                             n_fragments=int(sel.sum()), mass_kg=m, mass_fraction=m / total,
-                             cumulative_mass_fraction=cum / total))
+                             n_fragments=int(sel.sum()), mass_kg=float(mass[sel].sum())))
+        if fines:
+            rows[K]["mass_kg"] += retained0
+        total = math.fsum(r["mass_kg"] for r in rows) or 1.0
+        cum = 0.0
+        for r in rows:
+            cum += r["mass_kg"]
+            r["mass_fraction"] = r["mass_kg"] / total
+            r["cumulative_mass_fraction"] = cum / total
         return rows

@@ -109,10 +109,17 @@ def test_outputs_written(run):
         assert col in head
     frag = list(csv.DictReader(open(out / f"fragments_t{DURATION:.4f}s.csv")))
     m = sum(float(r["mass_kg"]) for r in frag)
-    # the elements' fragments hold what has not passed the screen as fines
-    assert m == pytest.approx(res.series["fed_mass_kg"][-1] - res.series["fines_passed_kg"][-1],
-                              rel=1e-9)
+    # every kg fed: passed, finer than an element inside the elements, element fragments
+    assert m == pytest.approx(res.series["fed_mass_kg"][-1], rel=1e-9)
     assert float(frag[-1]["cumulative_mass_fraction"]) == pytest.approx(1.0)
+    parts = [r["part"] for r in frag]
+    assert parts[0] == "passed" and parts[-1] == "fragments" and "sub-grid" in parts
+    assert float(frag[0]["mass_kg"]) == pytest.approx(res.series["fines_passed_kg"][-1], rel=1e-12)
+    lo = [float(r["d_eq_min_mm"]) for r in frag]
+    assert lo == sorted(lo)                                  # finest first
+    assert float(frag[0]["d_eq_max_mm"]) == pytest.approx(0.5)   # the screen's aperture
+    sub = sum(float(r["mass_kg"]) for r in frag if r["part"] == "sub-grid")
+    assert sub > 0    # the impacts have ground material finer than an element
     vtk = out / "vtk"
     assert (vtk / "mill.pvd").exists()
     for name in ("particles_0001.vtu", "bonds_0001.vtu", "rotor_0001.vtu", "wall_chamber.vtu",
