@@ -11,7 +11,9 @@ through the FMU in fmpy, the default through the mill's own API, the FMU's code 
 radius uses the root model coarse-grained to it by the scaling rule with its stored
 compression-checked correction (``model.scenarios.mill.coarse_graining``) and, with the
 fines screen model (the default here: eta = mass through the 0.5 mm screen / mass fed), the
-fines law fitted at that element size (``model/parameters/fines_law.json``).
+fines law of that element size (``model/parameters/fines_law.json``: the fit at that size,
+or at 1.5 mm the 1.0 mm fit carried with its element-scale breakage kept; README,
+"resolution with the sub-grid fines").
 
 Writes ``DIR/runs.csv`` and ``DIR/sweep.csv`` (the sweep's), ``DIR/resolution.csv`` (per
 radius: the means and sds over the seeds of eta, mean shaft power, the fragment measure and

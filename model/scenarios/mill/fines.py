@@ -6,7 +6,9 @@ the geometry); every impact the engine logs on it (hammers, ring, walls, other e
 (contacts between two elements joined by an intact bond are not impacts: they are the
 piece's own vibration) moves mass to finer classes by the law, with the parameters of
 ``model/parameters/fines_law.json`` (derived from the calibrated root model, see
-``fines_calibration``). Material finer than the aperture in an element that reaches the
+``fines_calibration``; looked up by element size, ``load_fines_law``: a size's own fit, or a
+finer size's fit carried where the file says so, and scaled to the mill's root model when its
+bonds differ from those the fit was made with). Material finer than the aperture in an element that reaches the
 screen (within ``screen_capture_ratio`` x r of it) passes: the element loses that mass. Its
 radius stays (so its contacts and bonds keep their geometry and the time step stays
 valid); its mass and rotational inertia shrink with it, down to ``fines_mass_floor`` of its
@@ -48,20 +50,67 @@ def fines_law_entries(path=None):
     return [dict(d, element_radius_m=0.5 * r if r else None)]
 
 
-def load_fines_law(path=None, element_radius_m=None) -> FinesLaw:
-    """The law fitted at this element radius (the element-scale breakage of the calibrated
-    model depends on the resolution: README, "sub-grid fines"); an entry without a radius
-    (a hand-written law) applies to any."""
-    entries = fines_law_entries(path)
+def _entry_at(entries, element_radius_m):
     for e in entries:
         r = e.get("element_radius_m")
         if r is None or element_radius_m is None or abs(r - element_radius_m) <= 1e-9:
-            return FinesLaw(**e["law"])
+            return e
     have = sorted(e["element_radius_m"] for e in entries)
     raise ParameterError(
         f"the fines law has no fit at element_radius_m = {element_radius_m:g} m (fitted at "
         f"{', '.join(f'{r:g}' for r in have)} m): run python -m "
         f"model.scenarios.mill.fines_calibration --element-radius {element_radius_m:g}")
+
+
+def carried_law(law: FinesLaw, from_radius_m, to_radius_m) -> FinesLaw:
+    """A law fitted at elements of radius ``from_radius_m`` carried to ``to_radius_m`` with
+    the element-scale breakage kept: f_mat x_el and the element's threshold W_min =
+    xW_min / x_el the same, so an element of either size breaks alike per J/kg (README,
+    "resolution with the sub-grid fines")."""
+    q = float(from_radius_m) / float(to_radius_m)
+    return FinesLaw(f_mat_kg_J_m=law.f_mat_kg_J_m * q, xWmin_J_m_kg=law.xWmin_J_m_kg / q,
+                    progeny_exponent=law.progeny_exponent, class_ratio=law.class_ratio)
+
+
+def bond_failure_energy(bond):
+    """The elastic energy (J) a parallel bond holds when it fails in tension and in shear,
+    added: A (sigma_c^2 / k_n + tau_c^2 / k_s) / 2, A = pi r_b^2 (k per area: F = k A delta)."""
+    area = math.pi * bond["bond_radius_m"] ** 2
+    return 0.5 * area * (bond["critical_normal_stress_Pa"] ** 2 / bond["normal_stiffness_per_area_N_m3"]
+                         + bond["critical_shear_stress_Pa"] ** 2 / bond["shear_stiffness_per_area_N_m3"])
+
+
+def strength_scaled_law(law: FinesLaw, fitted_bond, bond) -> FinesLaw:
+    """The law of a root whose bonds differ from those it was fitted with: the breakage per
+    J/kg falls as the energy a bond holds at failure rises, f_mat x e_fit / e (the threshold
+    is not resolved above zero by any fit and is kept)."""
+    k = bond_failure_energy(fitted_bond) / bond_failure_energy(bond)
+    return FinesLaw(f_mat_kg_J_m=law.f_mat_kg_J_m * k, xWmin_J_m_kg=law.xWmin_J_m_kg,
+                    progeny_exponent=law.progeny_exponent, class_ratio=law.class_ratio)
+
+
+def load_fines_law(path=None, element_radius_m=None, root=None) -> FinesLaw:
+    """The law at this element radius (the element-scale breakage of the calibrated model
+    depends on the resolution: README, "sub-grid fines"); an entry without a radius (a
+    hand-written law) applies to any. An entry with ``carry_from_element_radius_m`` uses the
+    fit at that radius, carried (``carried_law``): the file says which and why. With
+    ``root`` (a root model) whose bonds differ from the ``root_bond`` the fit recorded, the
+    law is scaled to its bonds (``strength_scaled_law``)."""
+    entries = fines_law_entries(path)
+    e = _entry_at(entries, element_radius_m)
+    src_r = e.get("carry_from_element_radius_m")
+    if src_r is None:
+        law = FinesLaw(**e["law"])
+    else:
+        src = _entry_at([x for x in entries if x.get("element_radius_m") is not None], src_r)
+        if src.get("carry_from_element_radius_m") is not None:
+            raise ParameterError(f"the fines law at element_radius_m = {src_r:g} m is itself "
+                                 f"carried: carry from a fitted entry")
+        law, e = carried_law(FinesLaw(**src["law"]), src_r, e["element_radius_m"]), src
+    fitted_bond = (e.get("meta") or {}).get("root_bond")
+    if root is not None and fitted_bond is not None and dict(root.bond) != dict(fitted_bond):
+        law = strength_scaled_law(law, fitted_bond, root.bond)
+    return law
 
 
 #: width of the kinetics bins (s)
@@ -87,7 +136,7 @@ class FinesMixin:
         self.fines_on = s.screen_model == "fines"
         if not self.fines_on:
             return
-        law = load_fines_law(s.fines_law_file, self.r_el)
+        law = load_fines_law(s.fines_law_file, self.r_el, self.root)
         aperture = float(self.geometry.screen.aperture_m)
         self.fines = FinesModel(law, size_classes(2.0 * self.r_el, aperture, law.class_ratio))
         sim = self.sim

@@ -19,6 +19,15 @@ Vogel & Peukert's size scaling (x W_min constant, f_mat constant): the assumptio
 progeny exponent q = 1 (Gaudin-Schuhmann) and the class ratio 2, is that the root's
 tissue follows it below 3 mm, which no measurement of the study checks.
 
+The fit runs the mill with the fragment screen (the trials are the bonds' own breakage) and
+records the root model's bonds beside the law (``root_bond``): a mill with another root model
+scales the law to its bonds (``model.scenarios.mill.fines.strength_scaled_law``: f_mat x
+e_fit / e, e the elastic energy a bond holds at failure), so a stronger root makes fewer
+fines without a new fit (``--root-model`` fits another root directly). An entry may instead
+carry the fit of another element size (``carry_from_element_radius_m``; the committed 1.5 mm
+entry carries the 1.0 mm fit, see its ``carry_note``); a new fit at such a size is stored as
+its ``own_law`` and the carry stays.
+
 Why not the compression test's energy directly: the work to F_R, F_R L / 2 = 3.2 J over the
 segment's 5.3 g, is 611 J/kg at the segment's volume-equivalent diameter of 22 mm, so
 x W_min = 13.6 J m/kg; every sub-element threshold would then be above 4.5 kJ/kg, far
@@ -161,13 +170,18 @@ def _git_commit():
 
 
 def _one_seed(args):
-    seed, until, rpm, window, r_el = args
+    seed, until, rpm, window, r_el, root_file = args
     import warnings
+    from model.parameters import load_root_model
     from model.scenarios.mill import HammerMill, MillSettings
+    root = load_root_model(root_file) if root_file else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        mill = HammerMill(None, MillSettings(seed=seed, duration_s=until, rotor_speed_rpm=rpm,
-                                             element_radius_m=r_el))
+        # the fragment screen: the trials are the bonds' own breakage, which the fines
+        # law's mass loss and screen passage must not feed back on (the fits of every
+        # committed entry were made so)
+        mill = HammerMill(root, MillSettings(seed=seed, duration_s=until, rotor_speed_rpm=rpm,
+                                             element_radius_m=r_el, screen_model="fragments"))
     W, y = impact_trials(mill, until, window, log=lambda *a: None)
     return seed, W, y, float(2 * mill.r_el)
 
@@ -181,6 +195,8 @@ def main(argv=None):
     ap.add_argument("--window", type=float, default=1e-4, help="s after an impact")
     ap.add_argument("--element-radius", type=float, default=1.5e-3,
                     help="m (the law's element size; the default is the mill's)")
+    ap.add_argument("--root-model", default=None,
+                    help="root model file (default: the calibrated one)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(DEFAULT_OUT))
     a = ap.parse_args(argv)
@@ -188,7 +204,7 @@ def main(argv=None):
     check_range("window", a.window, 0.0, 1e-2, lo_open=True, unit="s")
     seeds = [int(s) for s in a.seeds.split(",")]
     t0 = time.time()
-    jobs = [(s, a.until, a.rotor_speed, a.window, a.element_radius) for s in seeds]
+    jobs = [(s, a.until, a.rotor_speed, a.window, a.element_radius, a.root_model) for s in seeds]
     if a.workers > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(min(a.workers, len(jobs))) as ex:
@@ -201,7 +217,7 @@ def main(argv=None):
     fit = fit_element_breakage(W, y, x_el)
     from model.parameters import load_root_model
     from model.scenarios.mill.coarse_graining import root_hash
-    root = load_root_model()
+    root = load_root_model(a.root_model)
     out = dict(
         meta=dict(
             name="fines_law", law="model.laws.fines (Vogel & Peukert 2003 selection, "
@@ -214,7 +230,8 @@ def main(argv=None):
                          f"a breakage is a bond of the struck element failing within "
                          f"{a.window:g} s of a wall impact"],
             root_model=root.name if hasattr(root, "name") else "astragalus_root_calibrated",
-            root_model_hash=root_hash(root), element_diameter_m=x_el,
+            root_model_hash=root_hash(root), root_bond=dict(root.bond),
+            element_diameter_m=x_el,
             command="python -m model.scenarios.mill.fines_calibration " + " ".join(
                 argv if argv is not None else sys.argv[1:]),
             seeds=seeds, until_s=a.until, rotor_speed_rpm=a.rotor_speed, window_s=a.window,
@@ -230,12 +247,21 @@ def main(argv=None):
     entries = []
     if Path(a.out).exists():  # one entry per element radius: replace this radius's
         from model.scenarios.mill.fines import fines_law_entries
-        entries = [e for e in fines_law_entries(a.out)
-                   if e.get("element_radius_m") is None
-                   or abs(e["element_radius_m"] - a.element_radius) > 1e-9]
+        same = lambda e: (e.get("element_radius_m") is not None  # noqa: E731
+                          and abs(e["element_radius_m"] - a.element_radius) <= 1e-9)
+        old = [e for e in fines_law_entries(a.out) if same(e)]
+        entries = [e for e in fines_law_entries(a.out) if not same(e)]
+        if old and old[0].get("carry_from_element_radius_m") is not None:
+            # this radius uses a carried law (the file says why): the new fit is kept as
+            # its own law beside it, the choice stays
+            out["own_law"] = out.pop("law")
+            out.update({k: old[0][k] for k in ("carry_from_element_radius_m", "carry_note")
+                        if k in old[0]})
+            print(f"element_radius_m = {a.element_radius:g} m uses the law carried from "
+                  f"{out['carry_from_element_radius_m']:g} m; this fit is stored as 'own_law'")
     entries = sorted(entries + [out], key=lambda e: e.get("element_radius_m") or 0.0)
     Path(a.out).write_text(json.dumps(dict(entries=entries), indent=2) + "\n")
-    print(json.dumps(dict(law=out["law"], fit=fit), indent=1))
+    print(json.dumps(dict(law=out.get("law", out.get("own_law")), fit=fit), indent=1))
     return 0
 
 

@@ -99,11 +99,14 @@ def test_speed_optimisation_through_the_fmu_meets_its_constraints_in_the_fmu(fmu
     errors), so the optimiser reports "unverified", as designed, and the test would fail on
     that noise rather than on the optimiser. Slow (91 s of a 1,003 s suite in session 17):
     the optimiser's logic is tested on synthetic mills (test_mill_optimise.py), the FMU's
-    sweeps here, and ``make run`` runs this whole chain."""
+    sweeps here, and ``make run`` runs this whole chain. Its constraints were set on the
+    fragment measure (the default screen model before session 18), so it names that model:
+    the mass through the screen reaches eta 0.15 later than 0.03 s in this configuration."""
     out = tmp_path / "opt"
     args = [sys.executable, "-m", "cosim.studies.mill_optimise", "--out", str(out), "--problems",
             "speed", "--fmu", str(fmu_path), "--at-time", "0.03", "--feed-mass", "0.003",
-            "--param", "segment_pool=1", "--param", "time_step_fraction=0.15", "--n-initial", "3", "--rpm-min", "2000", "--rpm-max",
+            "--param", "segment_pool=1", "--param", "time_step_fraction=0.15",
+            "--param", "screen_model=fragments", "--n-initial", "3", "--rpm-min", "2000", "--rpm-max",
             "3500", "--eta-required", "0.15", "--power-limit", "450", "--max-rounds", "3",
             "--backoff", "2",
             "--workers", "2"]

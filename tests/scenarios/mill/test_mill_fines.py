@@ -180,6 +180,36 @@ def test_fines_made_after_an_elements_visit_to_the_screen_wait_for_its_next_visi
         led["fed_kg"].sum(), rel=1e-12)
 
 
+def test_a_stronger_root_makes_fewer_fines_at_the_same_speed(tmp_path):
+    """The same batch and packing at the same speed, a law (weak enough not to saturate in
+    25 ms) recorded as fitted with the calibrated root's bonds: a root whose bond strengths
+    are 1.5x (each bond holds 2.25x the energy at failure) gets f_mat / 2.25 and grinds
+    clearly less material out of the element class."""
+    from model.parameters import load_root_model
+    root = load_root_model()
+    b = root.bond
+    law = tmp_path / "weak_law_fitted.json"
+    law.write_text(json.dumps(dict(
+        law=dict(f_mat_kg_J_m=0.1, xWmin_J_m_kg=0.02, progeny_exponent=1.0, class_ratio=2.0),
+        meta=dict(root_bond=dict(b)))))
+    strong = root.with_bond(critical_normal_stress_Pa=1.5 * b["critical_normal_stress_Pa"],
+                            critical_shear_stress_Pa=1.5 * b["critical_shear_stress_Pa"])
+    made = []
+    for i, r in enumerate((root, strong)):
+        s = MillSettings(duration_s=0.025, n_segments=1, output_every_s=0.005,
+                         snapshot_times_s=[], fragment_times_s=[],
+                         resolution_correction="none", screen_model="fines",
+                         fines_law_file=str(law))
+        with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+            res = run_mill(r, s, tmp_path / f"root{i}")
+        m = res.mill
+        led = m.fines_ledger()
+        made.append(led["fed_kg"].sum() - led["chamber_kg"][0] - led["retained_kg"][0])
+        assert m.fines.law.f_mat_kg_J_m == pytest.approx(0.1 / (1.0 if i == 0 else 2.25))
+    assert made[0] > 0.0
+    assert made[1] < 0.8 * made[0], made
+
+
 def test_the_screen_model_is_checked():
     with pytest.raises(ParameterError, match="screen_model"):
         from model.scenarios.mill import HammerMill

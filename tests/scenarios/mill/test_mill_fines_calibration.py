@@ -46,6 +46,51 @@ def test_the_law_is_looked_up_by_element_radius(tmp_path):
     assert load_fines_law(p, 1.5e-3).f_mat_kg_J_m == 0.2
     with pytest.raises(ParameterError, match="element_radius_m = 0.00125.*--element-radius"):
         load_fines_law(p, 1.25e-3)
-    # the committed file has a fit at the mill's default radius and at 1 mm
+    # the committed file has a law at the mill's default radius and at 1 mm
     load_fines_law(None, 1.5e-3)
     load_fines_law(None, 1e-3)
+
+
+def test_a_carried_entry_uses_the_source_fit_with_the_element_scale_breakage_kept(tmp_path):
+    """``carry_from_element_radius_m``: the fit at that radius with f_mat x_el and the
+    element's threshold xW_min / x_el unchanged; a chain of carries is refused."""
+    import json
+    from model.scenarios.mill.fines import load_fines_law
+    p = tmp_path / "law.json"
+    src = dict(element_radius_m=1e-3, law=dict(f_mat_kg_J_m=0.6, xWmin_J_m_kg=0.01))
+    car = dict(element_radius_m=1.5e-3, own_law=dict(f_mat_kg_J_m=0.2, xWmin_J_m_kg=0.5),
+               carry_from_element_radius_m=1e-3)
+    p.write_text(json.dumps(dict(entries=[src, car])))
+    law = load_fines_law(p, 1.5e-3)
+    assert law.f_mat_kg_J_m * 3e-3 == pytest.approx(0.6 * 2e-3, rel=1e-14)
+    assert law.xWmin_J_m_kg / 3e-3 == pytest.approx(0.01 / 2e-3, rel=1e-14)
+    assert load_fines_law(p, 1e-3).f_mat_kg_J_m == 0.6
+    chain = dict(element_radius_m=2e-3, law=src["law"], carry_from_element_radius_m=1.5e-3)
+    p.write_text(json.dumps(dict(entries=[src, car, chain])))
+    with pytest.raises(ParameterError, match="itself carried"):
+        load_fines_law(p, 2e-3)
+    # the committed file: the default 1.5 mm carries the 1.0 mm fit (README, resolution)
+    e1, e15 = load_fines_law(None, 1e-3), load_fines_law(None, 1.5e-3)
+    assert e15.f_mat_kg_J_m * 3e-3 == pytest.approx(e1.f_mat_kg_J_m * 2e-3, rel=1e-14)
+
+
+def test_a_stronger_root_gets_a_law_with_less_breakage_per_joule():
+    """The fit records the bonds it was made with; a root whose bonds hold more energy at
+    failure (strengths x s: energy x s^2) breaks 1 / s^2 as much per J/kg; the same bonds,
+    or a law without that record, leave it as fitted."""
+    from model.parameters import load_root_model
+    from model.scenarios.mill.fines import bond_failure_energy, load_fines_law
+    root = load_root_model()
+    b = root.bond
+    base = load_fines_law(None, 1.25e-3, root)
+    assert base == load_fines_law(None, 1.25e-3)
+    for s in (0.8, 1.5):
+        strong = root.with_bond(critical_normal_stress_Pa=b["critical_normal_stress_Pa"] * s,
+                                critical_shear_stress_Pa=b["critical_shear_stress_Pa"] * s)
+        assert bond_failure_energy(strong.bond) == pytest.approx(s * s * bond_failure_energy(b))
+        law = load_fines_law(None, 1.25e-3, strong)
+        assert law.f_mat_kg_J_m == pytest.approx(base.f_mat_kg_J_m / s ** 2, rel=1e-12)
+        assert law.xWmin_J_m_kg == base.xWmin_J_m_kg
+    stiff = root.with_bond(normal_stiffness_per_area_N_m3=2 * b["normal_stiffness_per_area_N_m3"],
+                           shear_stiffness_per_area_N_m3=2 * b["shear_stiffness_per_area_N_m3"])
+    assert load_fines_law(None, 1.25e-3, stiff).f_mat_kg_J_m == pytest.approx(2 * base.f_mat_kg_J_m)
