@@ -113,3 +113,10 @@ def test_param_values_take_the_fmu_parameters_types():
     assert isinstance(got["hammer_count"][0], int)
     with pytest.raises(ValueError, match="unknown FMU parameter"):
         _param_arg(["rotor_colour=red"])
+
+
+def test_the_fines_strength_check_refuses_a_strength_factor_out_of_range():
+    from cosim.studies.fines_strength_check import check
+    from model.validation import ParameterError
+    with pytest.raises(ParameterError, match=r"strength_factor = 0.1 is outside the allowed range"):
+        check(strength_factor=0.1)
