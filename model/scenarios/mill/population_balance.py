@@ -295,8 +295,22 @@ def arrivals_from_record(rec):
     t = np.array([b["t0_s"] + KINETICS_BIN_S for b in bins])
     hold = np.array([np.sum(b["class_kg_s"]) / b["duration_s"] if b["duration_s"] > 0 else 0.0
                      for b in bins])
-    entered = hold + np.cumsum([b["passed_kg"] for b in bins]) + np.cumsum([b["removed_kg"] for b in bins])
-    return t, np.maximum.accumulate(entered)
+    entered = hold + _bin_mean_cumulative(bins, "passed_kg") + _bin_mean_cumulative(bins, "removed_kg")
+    # never more than the batch: an element passes its fines at once when it reaches the
+    # screen, so a bin's passage is bursty and the bin means still scatter by +-0.3 % of
+    # the batch around it once all of it has entered
+    return t, np.minimum(np.maximum.accumulate(entered), float(rec["fed_mass_kg"]))
+
+
+def _bin_mean_cumulative(bins, key):
+    """The cumulative ``key`` (mass passed, or taken out) as a mean over each bin, the time
+    base of the bins' hold-up (a mean too): the sum of the earlier bins and half of this
+    one's. The sum at each bin's end would count what leaves within the bin twice, once in
+    the hold-up's mean and once as gone (0.6-0.7 % of the batch at the 1 s check's peak
+    passage, 2840 r/min, where the check's reduced model passed 100.1 % of the batch; what
+    the bursts leave is capped in ``arrivals_from_record``)."""
+    v = np.array([b[key] for b in bins], float)
+    return np.cumsum(v) - 0.5 * v
 
 
 def state_from_record(model: BatchGrinding, rec, t_s, outside_to_coarsest=True):
@@ -317,9 +331,8 @@ def state_from_record(model: BatchGrinding, rec, t_s, outside_to_coarsest=True):
         raise ParameterError(f"the DEM run has no material in the chamber at {t_s:g} s")
     b = bins[-1]
     cls = np.asarray(b["class_kg_s"], float) / b["duration_s"]
-    ser = rec["series"]
     fed = float(rec["fed_mass_kg"])
-    passed = float(np.interp(t_s, ser["time_s"], ser["eta"])) * fed
+    passed = float(_bin_mean_cumulative(bins, "passed_kg")[-1])   # on the hold-up's time base
     x = np.zeros(K + 2)
     x[:K] = cls
     if outside_to_coarsest:

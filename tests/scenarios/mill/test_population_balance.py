@@ -119,3 +119,19 @@ def test_a_table_with_wrong_shapes_or_progeny_is_refused():
     d["progeny"][1][0] += 0.1
     with pytest.raises(ParameterError, match="sum to 1"):
         BatchGrinding.from_dict(d)
+
+
+def test_the_mass_a_dem_run_fed_the_chamber_is_on_the_hold_ups_time_base_and_never_above_the_batch():
+    """arrivals_from_record: the hold-up is a mean over each kinetics bin, so the mass passed
+    (and taken out) counts on the same base, half of a bin's own in it; and a burst of
+    passage (an element passes all its fines at once) cannot make more than the batch."""
+    from model.scenarios.mill.population_balance import arrivals_from_record
+    bin_ = lambda t0, hold, passed: dict(t0_s=t0, duration_s=1e-3,  # noqa: E731
+                                         class_kg_s=[hold * 1e-3, 0.0], passed_kg=passed,
+                                         removed_kg=0.0)
+    rec = dict(fed_mass_kg=1.0, bins=[bin_(0.0, 0.5, 0.0), bin_(1e-3, 0.8, 0.1),
+                                      bin_(2e-3, 0.9, 0.4), bin_(3e-3, 0.5, 0.1)])
+    t, e = arrivals_from_record(rec)
+    np.testing.assert_allclose(t, [1e-3, 2e-3, 3e-3, 4e-3])
+    # 0.5; 0.8 + 0.05; 0.9 + 0.1 + 0.2 = 1.2 -> the batch; then never less
+    np.testing.assert_allclose(e, [0.5, 0.85, 1.0, 1.0], rtol=1e-12)
