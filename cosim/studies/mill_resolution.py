@@ -3,6 +3,8 @@
     python -m cosim.studies.mill_resolution --out runs/mill_resolution
         [--radii 0.0015,0.00125,0.001] [--rpm 2840] [--duration 0.2] [--seeds 0,1]
         [--screen-model fines] [--param NAME=V] [--workers 2] [--fmu FILE]
+    python -m cosim.studies.mill_resolution --compare DIR1,DIR2[,...] --out DIR
+
 
 The study's batch (5 segments, down the feed chute, the rotor started at speed) at each
 element radius and packing seed, as a sweep over the FMU parameter ``element_radius_m``
@@ -20,7 +22,10 @@ radius: the means and sds over the seeds of eta, mean shaft power, the fragment 
 the intact bonds, each mean relative to the finest radius), ``DIR/resolution.json`` (the
 same, with the spread of the means and whether it is within ``--goal``) and
 ``DIR/resolution.png`` (eta and power against time, mean of the seeds with their range, and
-the final values against the radius).
+the final values against the radius). ``--param`` takes one value per name: a table over
+radii at several values of a parameter is one study per value, put side by side by
+``--compare`` (their folders; it writes ``DIR/compare.csv``, ``compare.json``: the spreads of
+each study, and ``compare.png``: eta and power against the radius, one line per study).
 """
 import argparse
 import json
@@ -128,6 +133,11 @@ def resolution_study(out_dir, radii_m=(1.5e-3, 1.25e-3, 1.0e-3), rpm=2840.0, dur
                      fmu=None, progress=True):
     """The runs (resumable), the table and the plot; returns (rows, summary)."""
     p = {k: list(v) for k, v in (params or {}).items()}
+    for k, v in p.items():
+        if len(v) != 1:
+            raise ValueError(f"--param {k}: one value per resolution study (got {len(v)}): "
+                             f"the table is over the radii; run one study per value and put "
+                             f"them side by side with --compare")
     p["element_radius_m"] = [float(r) for r in radii_m]
     p["screen_model"] = [screen_model]
     runs, _ = sweep(out_dir, [rpm], horizons=(duration_s,), seeds=seeds, params=p, fmu=fmu,
@@ -151,9 +161,77 @@ def resolution_study(out_dir, radii_m=(1.5e-3, 1.25e-3, 1.0e-3), rpm=2840.0, dur
     return rows, summary
 
 
+def _study_label(summary):
+    """What distinguishes a study: its parameters other than the screen model."""
+    p = {k: v for k, v in summary.get("params", {}).items() if k != "screen_model"}
+    return ", ".join(f"{k} = {v[0] if isinstance(v, list) and len(v) == 1 else v}"
+                     for k, v in sorted(p.items())) or "defaults"
+
+
+def compare_studies(study_dirs, out_dir, labels=None):
+    """Finished resolution studies side by side (e.g. one per tip clearance): one table of
+    every (study, radius) row and a plot of eta and mean power against the radius; a study
+    is labelled by its parameters unless ``labels`` names it. Returns (rows, summary)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    studies = []
+    for d in study_dirs:
+        f = Path(d) / "resolution.json"
+        if not f.exists():
+            raise FileNotFoundError(f"--compare {d}: no resolution.json (run the study first)")
+        studies.append(json.loads(f.read_text()))
+    if labels is not None and len(labels) != len(studies):
+        raise ValueError(f"--labels: {len(labels)} labels for {len(studies)} studies")
+    rows, summary = [], dict(studies=[])
+    for i, (d, st) in enumerate(zip(study_dirs, studies)):
+        lab = labels[i] if labels else _study_label(st)
+        for r in st["rows"]:
+            rows.append(dict(study=lab, **{k: r[k] for k in ("element_radius_m", "n_seeds")},
+                             **{k: r[k] for k in r if k.startswith(("breakage_rate", "mean_power_W",
+                                                                     "specific_power_W_kg"))}))
+        summary["studies"].append(dict(dir=str(d), label=lab, goal=st["goal"],
+                                       outputs=st["outputs"], rotor_speed_rpm=st["rotor_speed_rpm"],
+                                       horizon_s=st["horizon_s"], seeds=st["seeds"]))
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(out / "compare.csv", "w") as fh:
+        fh.write(",".join(keys) + "\n")
+        for r in rows:
+            fh.write(",".join(str(r.get(k, "")) if isinstance(r.get(k), str) else
+                              f"{r.get(k, math.nan):.6g}" for k in keys) + "\n")
+    (out / "compare.json").write_text(json.dumps(dict(summary, rows=rows), indent=2) + "\n")
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    for st in summary["studies"]:
+        rs = [r for r in rows if r["study"] == st["label"]]
+        x = [1e3 * r["element_radius_m"] for r in rs]
+        for a, k, sc in ((axs[0], "breakage_rate", 100.0), (axs[1], "mean_power_W", 1.0)):
+            a.errorbar(x, [sc * r[k] for r in rs], yerr=[sc * r[f"{k}_sd"] for r in rs],
+                       fmt="o-", capsize=3, label=f"{st['label']} (spread "
+                       f"{st['outputs'][k]['spread_of_means']:.1%})")
+    axs[0].set_ylabel("breakage rate at the end (%)")
+    axs[1].set_ylabel("mean shaft power (W)")
+    for a in axs:
+        a.set_xlabel("element radius r' (mm)")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    st0 = summary["studies"][0]
+    fig.suptitle(f"hammer mill resolution studies side by side ({st0['rotor_speed_rpm']:g} r/min, "
+                 f"{st0['horizon_s']:g} s; error bars: seed sd)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "compare.png", dpi=120)
+    plt.close(fig)
+    return rows, summary
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.mill_resolution")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--compare", default=None,
+                    help="DIR1,DIR2,...: finished studies side by side (no runs)")
+    ap.add_argument("--labels", default=None, help="LABEL1,LABEL2,...: names of the compared "
+                    "studies (default: their parameters)")
     ap.add_argument("--radii", default="0.0015,0.00125,0.001", help="element radii, m (comma list)")
     ap.add_argument("--rpm", type=float, default=2840.0)
     ap.add_argument("--duration", type=float, default=0.2, help="simulated seconds per run")
@@ -166,10 +244,27 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--fmu", default=None, help="run through this FMU in fmpy (default: direct)")
     a = ap.parse_args(argv)
+    if a.compare:
+        try:
+            rows, summary = compare_studies([d for d in a.compare.split(",") if d.strip()], a.out,
+                                            a.labels.split(",") if a.labels else None)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        for st in summary["studies"]:
+            o = st["outputs"]
+            print(f"{st['label']}: spread of the means eta {o['breakage_rate']['spread_of_means']:.1%}, "
+                  f"power {o['mean_power_W']['spread_of_means']:.1%}")
+        print(f"table {a.out}/compare.csv, plot {a.out}/compare.png")
+        return 0
     radii = [float(x) for x in a.radii.split(",")]
     seeds = [int(x) for x in a.seeds.split(",")]
-    rows, summary = resolution_study(a.out, radii, a.rpm, a.duration, seeds, a.screen_model,
-                                     _param_arg(a.param), a.goal, a.workers, a.fmu)
+    try:
+        rows, summary = resolution_study(a.out, radii, a.rpm, a.duration, seeds, a.screen_model,
+                                         _param_arg(a.param), a.goal, a.workers, a.fmu)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     for row in rows:
         print(f"r' = {row['element_radius_m'] * 1e3:g} mm: eta {row['breakage_rate']:.4f} "
               f"(sd {row['breakage_rate_sd']:.4f}, {row['breakage_rate_vs_finest']:+.1%} vs the "

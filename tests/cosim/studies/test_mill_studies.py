@@ -120,3 +120,44 @@ def test_the_fines_strength_check_refuses_a_strength_factor_out_of_range():
     from model.validation import ParameterError
     with pytest.raises(ParameterError, match=r"strength_factor = 0.1 is outside the allowed range"):
         check(strength_factor=0.1)
+
+
+def _study(tmp_path, name, powers, clearance):
+    import json
+    from cosim.studies.mill_resolution import resolution_table
+    runs = [_run(r, s, 0.5, p + 10 * s) for r, p in zip((1.5e-3, 1.0e-3), powers) for s in (0, 1)]
+    rows, summary = resolution_table(runs, goal=0.15)
+    summary.update(rotor_speed_rpm=2840.0, horizon_s=0.2, seeds=[0, 1], screen_model="fines",
+                   params=dict(screen_model=["fines"], tip_clearance_m=[clearance]))
+    d = tmp_path / name
+    d.mkdir()
+    (d / "resolution.json").write_text(json.dumps(dict(summary, rows=rows)))
+    return d
+
+
+def test_compare_puts_studies_side_by_side(tmp_path):
+    import json
+    from cosim.studies.mill_resolution import compare_studies, main
+    a = _study(tmp_path, "c3", (1300.0, 1000.0), 0.003)
+    b = _study(tmp_path, "c6", (1000.0, 1000.0), 0.006)
+    rows, summary = compare_studies([a, b], tmp_path / "cmp")
+    assert [s["label"] for s in summary["studies"]] == ["tip_clearance_m = 0.003",
+                                                         "tip_clearance_m = 0.006"]
+    # the first study's power means 1305 and 1005 W (seeds +0, +10): spread 300 / 1155
+    assert math.isclose(summary["studies"][0]["outputs"]["mean_power_W"]["spread_of_means"],
+                        300.0 / 1155.0)
+    assert summary["studies"][1]["outputs"]["mean_power_W"]["within_goal"]
+    assert len(rows) == 4 and rows[0]["study"] == "tip_clearance_m = 0.003"
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "cmp" / "compare.json").read_text())["rows"][3]["mean_power_W"] == 1005.0
+    # a folder without a finished study is a clear error
+    assert main(["--compare", f"{a},{tmp_path / 'none'}", "--out", str(tmp_path / "x")]) == 2
+    assert main(["--compare", f"{a},{b}", "--labels", "one", "--out", str(tmp_path / "x")]) == 2
+    rows, summary = compare_studies([a, b], tmp_path / "cmp", labels=["3 mm", "6 mm"])
+    assert rows[2]["study"] == "6 mm"
+
+
+def test_resolution_study_refuses_a_parameter_with_several_values(tmp_path):
+    from cosim.studies.mill_resolution import resolution_study
+    with pytest.raises(ValueError, match="tip_clearance_m: one value per resolution study"):
+        resolution_study(tmp_path, params=dict(tip_clearance_m=[0.003, 0.006]))
