@@ -96,10 +96,32 @@ def run_mill(root: RootModel = None, settings: MillSettings = None, out_dir=None
         warnings=list(mill.parts.warnings))
     if mill.settings.feed_mode == "rate":
         summary["feed_rate_kg_s"] = mill.settings.feed_rate_kg_s
+    if s.track_energy:
+        summary["shaft_energy_split"] = shaft_energy_split(mill)
     res = MillResult(series, summary, {float(k): v for k, v in mill.fragment_tables.items()}, mill)
     if out is not None:
         write_outputs(res, out)
     return res
+
+
+def shaft_energy_split(mill: HammerMill):
+    """Where the work done on the material went (J, and as shares of it), from the engine's
+    energy ledger (``track_energy=True`` from the start): contact damping, sliding friction,
+    rolling friction, local damping, bond breakage (the elastic energy a bond held when it
+    broke), the kinetic and elastic energy still in the chamber, and what left with the
+    material (passed, taken out, or lost with the fines an element passed: the balance's
+    remainder, which also holds the ledger's integration error). The work is the rotor's
+    (``wall_work_J``) plus gravity's; the mill's no-load loss is not part of it."""
+    led = mill.sim.energy_ledger()
+    work = led["work_in_J"]
+    split = {k: led[k] for k in ("contact_damping_J", "friction_J", "rolling_friction_J",
+                                 "local_damping_J", "bond_breakage_J")}
+    split["kinetic_in_chamber_J"] = led["kinetic_J"]
+    split["elastic_in_chamber_J"] = led["stored_J"]
+    split["left_with_material_J"] = work - sum(split.values())
+    out = dict(work_on_material_J=work, rotor_work_J=led["wall_work_J"], **split)
+    out["shares"] = {k: (v / work if work > 0 else math.nan) for k, v in split.items()}
+    return out
 
 
 def write_snapshot(mill: HammerMill, vtk_dir: Path, pvd=None):
@@ -198,6 +220,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--energy-ledger", action="store_true",
+                    help="track the engine's energy ledger and report where the shaft work went "
+                         "(summary.json: shaft_energy_split; a little slower)")
     ap.add_argument("--calibrate-resolution", action="store_true",
                     help="only run the compression check / correction at --element-radius")
     a = ap.parse_args(argv)
@@ -226,7 +251,7 @@ def main(argv=None):
                          screen_model=a.screen_model,
                          snapshot_times_s=[float(v) for v in a.snapshots.split(",")] if a.snapshots else None,
                          seed=a.seed, threads=a.threads, progress=True, geometry_file=a.geometry,
-                         geometry_changes=changes)
+                         geometry_changes=changes, track_energy=a.energy_ledger)
         res = run_mill(root, s, a.out, log=print)
     except (ParameterError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -237,6 +262,10 @@ def main(argv=None):
           f"fed {f['fed_mass_kg'] * 1e3:.2f} g, discharged {f['discharged_mass_kg'] * 1e3:.3f} g")
     print(f"{res.summary['steps']} steps of {res.summary['dt_s']:.3g} s in {res.summary['run_wall_s']:.0f} s: "
           f"real-time factor {res.summary['real_time_factor']:.0f}")
+    if a.energy_ledger:
+        sp = res.summary["shaft_energy_split"]
+        print(f"work on the material {sp['work_on_material_J']:.2f} J: " + ", ".join(
+            f"{k[:-2].replace('_', ' ')} {100 * v:.1f} %" for k, v in sp["shares"].items()))
     # plotting is a workflow (cosim/), not physics: the model only says how
     if not a.no_plots:
         print(f"plots: python -m cosim.studies.mill_sweep --plot-run {a.out}")

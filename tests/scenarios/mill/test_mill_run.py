@@ -98,6 +98,24 @@ def test_power_is_torque_times_speed_and_energy_matches_ledger(run):
     assert s["power_W"].max() > 0
 
 
+def test_the_shaft_energy_split_accounts_for_the_work(run):
+    """With the energy ledger on, the summary says where the work went: every sink >= 0, the
+    dissipation dominant in a mill, and what left with the material is the small remainder
+    (not a negative one: the engine's balance holds)."""
+    res, out = run
+    sp = res.summary["shaft_energy_split"]
+    W = sp["work_on_material_J"]
+    assert W == pytest.approx(res.series["energy_J"][-1], rel=0.01)   # + gravity's small work
+    for k in ("contact_damping_J", "friction_J", "rolling_friction_J", "bond_breakage_J",
+              "kinetic_in_chamber_J", "elastic_in_chamber_J"):
+        assert sp[k] >= 0.0, k
+    assert sp["contact_damping_J"] > 0 and sp["friction_J"] > 0 and sp["bond_breakage_J"] > 0
+    assert sp["local_damping_J"] == 0.0          # the mill runs without local damping
+    assert -1e-6 * W < sp["left_with_material_J"] < 0.1 * W
+    assert sum(sp["shares"].values()) == pytest.approx(1.0, rel=1e-12)
+    assert "shaft_energy_split" in (out / "summary.json").read_text()
+
+
 def test_outputs_written(run):
     res, out = run
     with open(out / "mill_timeseries.csv") as f:
