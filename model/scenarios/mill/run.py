@@ -223,6 +223,9 @@ def main(argv=None):
     ap.add_argument("--energy-ledger", action="store_true",
                     help="track the engine's energy ledger and report where the shaft work went "
                          "(summary.json: shaft_energy_split; a little slower)")
+    ap.add_argument("--resolution-correction", default="auto", choices=("auto", "none", "require"),
+                    help="the bonds' coarse-graining correction at --element-radius: auto (use "
+                         "the stored one, or run the compression check first), none, require")
     ap.add_argument("--calibrate-resolution", action="store_true",
                     help="only run the compression check / correction at --element-radius")
     a = ap.parse_args(argv)
@@ -251,7 +254,8 @@ def main(argv=None):
                          screen_model=a.screen_model,
                          snapshot_times_s=[float(v) for v in a.snapshots.split(",")] if a.snapshots else None,
                          seed=a.seed, threads=a.threads, progress=True, geometry_file=a.geometry,
-                         geometry_changes=changes, track_energy=a.energy_ledger)
+                         geometry_changes=changes, track_energy=a.energy_ledger,
+                         resolution_correction=a.resolution_correction)
         res = run_mill(root, s, a.out, log=print)
     except (ParameterError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -116,6 +116,24 @@ def test_the_shaft_energy_split_accounts_for_the_work(run):
     assert "shaft_energy_split" in (out / "summary.json").read_text()
 
 
+def test_command_line_energy_ledger_and_correction(capsys, tmp_path):
+    """--energy-ledger reports the shaft energy split; --resolution-correction reaches the
+    settings (none: a warning that the bonds are not corrected)."""
+    import json
+    from model.scenarios.mill.run import main as mill_main
+    with pytest.warns(RuntimeWarning, match="without the compression-test correction"):
+        rc = mill_main(["--duration", "0.004", "--output-every", "0.002", "--segments", "1", "--energy-ledger",
+                      "--resolution-correction", "none", "--snapshots", "", "--no-plots",
+                      "--out", str(tmp_path)])
+    assert rc == 0
+    summ = json.loads((tmp_path / "summary.json").read_text())
+    assert summ["settings"]["resolution_correction"] == "none"
+    assert summ["settings"]["track_energy"] is True
+    sp = summ["shaft_energy_split"]
+    assert set(sp["shares"]) >= {"contact_damping_J", "friction_J", "left_with_material_J"}
+    assert "work on the material" in capsys.readouterr().out
+
+
 def test_outputs_written(run):
     res, out = run
     with open(out / "mill_timeseries.csv") as f:
