@@ -151,14 +151,23 @@ def resolution_study(out_dir, radii_m=(1.5e-3, 1.25e-3, 1.0e-3), rpm=2840.0, dur
                    screen_model=screen_model, params={k: v for k, v in p.items()
                                                       if k not in ("element_radius_m",)})
     out = Path(out_dir)
-    keys = list(rows[0])
-    with open(out / "resolution.csv", "w") as fh:
-        fh.write(",".join(keys) + "\n")
-        for row in rows:
-            fh.write(",".join(f"{row[k]:.6g}" for k in keys) + "\n")
+    _write_csv(out / "resolution.csv", rows)
     (out / "resolution.json").write_text(json.dumps(dict(summary, rows=rows), indent=2) + "\n")
     plot_resolution(out, runs, rows)
     return rows, summary
+
+
+def _write_csv(path, rows):
+    """Rows (dicts) as CSV: the union of their keys in order of appearance, numbers to 6
+    significant digits, text as it is, a key a row lacks as nan."""
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w") as fh:
+        fh.write(",".join(keys) + "\n")
+        for r in rows:
+            fh.write(",".join(r[k] if isinstance(r.get(k), str) else f"{r.get(k, math.nan):.6g}"
+                              for k in keys) + "\n")
 
 
 def _study_label(summary):
@@ -192,14 +201,7 @@ def compare_studies(study_dirs, out_dir, labels=None):
         summary["studies"].append(dict(dir=str(d), label=lab, goal=st["goal"],
                                        outputs=st["outputs"], rotor_speed_rpm=st["rotor_speed_rpm"],
                                        horizon_s=st["horizon_s"], seeds=st["seeds"]))
-    keys = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with open(out / "compare.csv", "w") as fh:
-        fh.write(",".join(keys) + "\n")
-        for r in rows:
-            fh.write(",".join(str(r.get(k, "")) if isinstance(r.get(k), str) else
-                              f"{r.get(k, math.nan):.6g}" for k in keys) + "\n")
+    _write_csv(out / "compare.csv", rows)
     (out / "compare.json").write_text(json.dumps(dict(summary, rows=rows), indent=2) + "\n")
     plt = _plt()
     fig, axs = plt.subplots(1, 2, figsize=(10, 4))
