@@ -48,7 +48,8 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
     """Reduced model from each long DEM run's state at the calibration window's start, and
     both eta(t) on the DEM's output times; the DEM's seed mean and sd."""
     from model.scenarios.mill.population_balance import (arrivals_from_record, predict_eta,
-                                                         removals_from_record, state_from_record)
+                                                         removals_from_record, state_from_record,
+                                                         work_from_record)
     from model.validation import ParameterError
     t_a = float(model.meta.get("window_s", [0.06, 0.2])[0])
     t_cal = float(model.meta.get("window_s", [0.06, 0.2])[1])
@@ -65,11 +66,14 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
     T = min(r["duration_s"] for r in recs)
     t = np.array([x for x in recs[0]["series"]["time_s"] if t_a - 1e-12 <= x <= T + 1e-12])
     dem = np.array([np.interp(t, r["series"]["time_s"], r["series"]["eta"]) for r in recs])
-    red, red_floor = [], []
+    red, red_floor, red_work, dem_work = [], [], [], []
     for r in recs:
         x, fed = state_from_record(model, r, t_a, outside_to_coarsest=False)
         arr = arrivals_from_record(r)
-        red.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed, arrivals=arr))
+        e, w = predict_eta(model, x, t_a, t, rotor_speed_rpm, fed, arrivals=arr, with_work=True)
+        red.append(e)
+        red_work.append(w)
+        dem_work.append(work_from_record(r, t_a, t))
         red_floor.append(predict_eta(model, x, t_a, t, rotor_speed_rpm, fed, arrivals=arr,
                                      removals=removals_from_record(r)))
     red, red_floor = np.array(red), np.array(red_floor)
@@ -81,10 +85,15 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
         ret.append(np.interp(t, tb, cum / r["fed_mass_kg"], left=0.0))
     ret = np.array(ret)
     sd = dem.std(axis=0, ddof=1) if len(recs) > 1 else np.full(t.size, math.nan)
+    seeds = [r["seed"] for r in recs]
+    cal = set(int(s) for s in model.meta.get("seeds", []))
+    fresh = [i for i, s in enumerate(seeds) if int(s) not in cal]
     return dict(time_s=t, dem_eta=dem, reduced_eta=red, reduced_floor_eta=red_floor,
+                dem_work_J=np.array(dem_work), reduced_work_J=np.array(red_work),
+                independent=fresh,
                 reduced_floor_mean=red_floor.mean(axis=0), dem_retained=ret,
                 dem_retained_mean=ret.mean(axis=0), dem_mean=dem.mean(axis=0), dem_sd=sd,
-                reduced_mean=red.mean(axis=0), seeds=[r["seed"] for r in recs], t_from_s=t_a,
+                reduced_mean=red.mean(axis=0), seeds=seeds, t_from_s=t_a,
                 calibration_until_s=t_cal)
 
 
@@ -131,10 +140,13 @@ def _plot_horizon(fine, rows, rpm, path):
 
 
 def _plot_check(chk, rpm, path):
+    """eta(t) of the DEM's seeds and of the reduced model from each seed's state (top), and
+    the difference of the means against the check's band, 2 seed sd or 1 point (bottom)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True,
+                                 gridspec_kw=dict(height_ratios=[2, 1]))
     t = chk["time_s"]
     for i, sd in enumerate(chk["seeds"]):
         ax.plot(t, 100 * chk["dem_eta"][i], "-", color="0.4", lw=1,
@@ -145,13 +157,27 @@ def _plot_check(chk, rpm, path):
                 label="reduced model, less what the DEM stopped resolving" if i == 0 else None)
         ax.plot(t, 100 * (1.0 - chk["dem_retained"][i]), ":", color="tab:red", lw=1,
                 label="DEM: 100 % - unresolved remainder (its ceiling)" if i == 0 else None)
-    ax.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
-               label="calibration window")
-    ax.set_xlabel("time (s)")
+    for x in (ax, bx):
+        x.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
+                  label="pooled rates' window" if x is ax else None)
+        x.grid(alpha=0.3)
+    lim = 100 * np.maximum(2 * chk["dem_sd"], 0.01)
+    bx.fill_between(t, -lim, lim, color="0.85", label="2 seed sd or 1 point")
+    bx.plot(t, 100 * (chk["reduced_mean"] - chk["dem_mean"]), "-", color="tab:blue", lw=1.2,
+            label="reduced - DEM, all seeds")
+    fr = chk.get("independent") or []
+    if fr and len(fr) < len(chk["seeds"]):
+        bx.plot(t, 100 * (chk["reduced_eta"][fr].mean(axis=0) - chk["dem_eta"][fr].mean(axis=0)),
+                "--", color="tab:purple", lw=1.2,
+                label="the same, seeds not in the calibration ("
+                      + ", ".join(str(chk["seeds"][i]) for i in fr) + ")")
+    bx.axhline(0.0, color="0.3", lw=0.8)
+    bx.set_xlabel("time (s)")
+    bx.set_ylabel("difference (points)")
+    bx.legend(loc="lower right", fontsize=7)
     ax.set_ylabel("breakage rate (%)")
     ax.set_title(f"reduced model against the DEM, {rpm:g} r/min")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -208,11 +234,13 @@ def main(argv=None):
             w.writerow(["time_s", "dem_eta_mean", "dem_eta_sd", "reduced_eta_mean",
                         "dem_unresolved_remainder_mean", "reduced_less_unresolved_eta_mean"]
                        + [f"dem_eta_seed{s}" for s in chk["seeds"]]
-                       + [f"reduced_eta_seed{s}" for s in chk["seeds"]])
+                       + [f"reduced_eta_seed{s}" for s in chk["seeds"]]
+                       + ["dem_work_J_mean", "reduced_work_J_mean"])
             for i, t in enumerate(chk["time_s"]):
                 w.writerow([t, chk["dem_mean"][i], chk["dem_sd"][i], chk["reduced_mean"][i],
                             chk["dem_retained_mean"][i], chk["reduced_floor_mean"][i]]
-                           + list(chk["dem_eta"][:, i]) + list(chk["reduced_eta"][:, i]))
+                           + list(chk["dem_eta"][:, i]) + list(chk["reduced_eta"][:, i])
+                           + [chk["dem_work_J"][:, i].mean(), chk["reduced_work_J"][:, i].mean()])
         _plot_check(chk, a.rotor_speed, out / "check.png")
         diff = np.abs(chk["reduced_mean"] - chk["dem_mean"])
         # where the DEM still resolves its material (unresolved remainder < 2 % of the batch)
@@ -222,7 +250,19 @@ def main(argv=None):
         within = np.abs(chk["reduced_mean"] - chk["dem_mean"]) <= np.maximum(2 * sdv, 0.01)
         dfl = np.abs(chk["reduced_floor_mean"] - chk["dem_mean"])
         within_fl = dfl <= np.maximum(2 * sdv, 0.01)
+        lim = np.maximum(2 * sdv, 0.01)
+        fr = chk["independent"]
+        d_fr = (np.abs(chk["reduced_eta"][fr].mean(axis=0) - chk["dem_eta"][fr].mean(axis=0))
+                if fr else None)
+        wd, wr = chk["dem_work_J"].mean(axis=0), chk["reduced_work_J"].mean(axis=0)
         info["check"] = dict(seeds=chk["seeds"], until_s=float(chk["time_s"][-1]),
+                             times=int(diff.size), within_2sd_or_1pt_times=int((diff <= lim).sum()),
+                             within_2sd_times=int((diff <= 2 * sdv).sum()),
+                             independent_seeds=[chk["seeds"][i] for i in fr],
+                             independent_max_abs_difference=float(d_fr.max()) if fr else None,
+                             independent_within_2sd_or_1pt_times=int((d_fr <= lim).sum()) if fr else None,
+                             work_from_s=float(chk["t_from_s"]),
+                             dem_work_J_end=float(wd[-1]), reduced_work_J_end=float(wr[-1]),
                              resolved_until_s=t_res,
                              within_2sd_while_resolved=bool(within[res_ok].all()),
                              max_abs_difference_while_resolved=float(diff[res_ok].max()) if res_ok.any() else None,
@@ -244,6 +284,13 @@ def main(argv=None):
               f"remainder taken out as the DEM did, the largest difference over the whole run is "
               f"{100 * c['less_unresolved_max_abs_difference']:.1f} points (within 2 seed sd or "
               f"1 point everywhere: {c['less_unresolved_within_2sd_everywhere']})")
+        print(f"  within 2 seed sd or 1 point at {c['within_2sd_or_1pt_times']} of {c['times']} "
+              f"output times (within 2 sd: {c['within_2sd_times']})"
+              + (f"; the seeds not in the calibration ({', '.join(str(x) for x in c['independent_seeds'])}): "
+                 f"largest difference {100 * c['independent_max_abs_difference']:.2f} points, within at "
+                 f"{c['independent_within_2sd_or_1pt_times']} of {c['times']}" if fr else "")
+              + f"; shaft work on the material from {c['work_from_s']:g} s: "
+              f"{c['dem_work_J_end']:.1f} J (DEM) against {c['reduced_work_J_end']:.1f} J (reduced)")
     (out / "horizon.json").write_text(json.dumps(info, indent=1, default=float) + "\n")
     print(f"outputs: {out}/horizon.csv, horizon.json, horizon.png" + (", check.csv, check.png" if chk else ""))
     return 0

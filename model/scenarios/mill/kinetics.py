@@ -74,6 +74,101 @@ def rates(tot):
                 mean_hold_up_kg=M / float(tot["duration_s"]) if tot["duration_s"] > 0 else math.nan)
 
 
+#: the hold-up table's groups: bins whose hold-up lies within a factor HOLD_UP_GROUP_RATIO;
+#: a group is measured at a speed with at least MIN_BINS_PER_NODE bins (of 1 ms), and a
+#: class's rate in it when the class holds at least MIN_CLASS_SHARE of the group's mass
+HOLD_UP_GROUP_RATIO = math.sqrt(2.0)
+MIN_BINS_PER_NODE = 10
+MIN_CLASS_SHARE = 1e-3
+
+
+def hold_up_table(bins_by_speed, t_from_s, names):
+    """The realised rates as functions of the hold-up, from the kinetics bins starting at or
+    after ``t_from_s`` of each speed's runs (``{speed: [bins of all its seeds]}``), grouped
+    by their hold-up M (the bin's mean chamber mass) on one geometric grid for all speeds:
+
+    * S_k(M) = mass broken out of class k / integral of class k's mass dt (what the fines law
+      did on the impacts of the elements that carried class k, not the spectrum's mean over
+      the chamber: in the DEM the intact material is not where the blows are hardest);
+    * D(M) = mass passed / integral of the fines held dt;  c(M) = shaft work / integral of M dt.
+
+    A class's rate in a group where it holds less than ``MIN_CLASS_SHARE`` of the mass is the
+    nearest group's that has it. Groups a speed never reached are filled from its nearest
+    measured group, carried with the shape of the speed that measured the most groups (the
+    "donor"): v(j) = v(e) x v_donor(j) / v_donor(e), or v(e) where the donor lacks either.
+    Returns (HoldUpTable without the rest row, provenance dict)."""
+    from model.scenarios.mill.population_balance import HoldUpTable
+    K = len(names)
+    speeds = sorted(bins_by_speed)
+    sel = {n: [b for b in bins_by_speed[n] if b["t0_s"] >= t_from_s - 1e-12 and b["duration_s"] > 0]
+           for n in speeds}
+    hold = {n: np.array([np.sum(b["class_kg_s"]) / b["duration_s"] for b in sel[n]]) for n in speeds}
+    allM = np.concatenate([h[h > 0] for h in hold.values()])
+    if allM.size == 0:
+        raise ParameterError(f"no kinetics bins with material after {t_from_s:g} s")
+    r = HOLD_UP_GROUP_RATIO
+    lo = math.log(allM.min()) / math.log(r)
+    e0 = math.floor(lo)
+    m = max(1, int(math.ceil(math.log(allM.max()) / math.log(r) - e0 + 1e-12)))
+    edges = r ** (e0 + np.arange(m + 1, dtype=float))
+    nodes = np.sqrt(edges[:-1] * edges[1:])
+    n_sp = len(speeds)
+    S = np.full((n_sp, m, K), np.nan)
+    D = np.full((n_sp, m), np.nan)
+    c = np.full((n_sp, m), np.nan)
+    count = np.zeros((n_sp, m), int)
+    for i, n in enumerate(speeds):
+        g = np.clip(np.searchsorted(edges, hold[n], side="right") - 1, 0, m - 1)
+        for j in range(m):
+            grp = [b for b, gj, M in zip(sel[n], g, hold[n]) if gj == j and M > 0]
+            count[i, j] = len(grp)
+            if len(grp) < MIN_BINS_PER_NODE:
+                continue
+            ck = sum(np.asarray(b["class_kg_s"], float) for b in grp)
+            br = sum(np.asarray(b["broken_kg"], float) for b in grp)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = np.where(ck >= MIN_CLASS_SHARE * ck.sum(), br / ck, np.nan)
+            s[-1] = 0.0
+            S[i, j] = s
+            D[i, j] = sum(b["passed_kg"] for b in grp) / ck[-1] if ck[-1] > 0 else 0.0
+            c[i, j] = sum(b["energy_J"] for b in grp) / ck.sum()
+        for k in range(K - 1):                 # classes too thin in a measured group
+            have = np.flatnonzero(np.isfinite(S[i, :, k]))
+            for j in np.flatnonzero(count[i] >= MIN_BINS_PER_NODE):
+                if not np.isfinite(S[i, j, k]) and have.size:
+                    S[i, j, k] = S[i, have[np.argmin(np.abs(have - j))], k]
+    measured = count >= MIN_BINS_PER_NODE
+    if not measured.any(axis=1).all():
+        bad = [f"{speeds[i]:g}" for i in range(n_sp) if not measured[i].any()]
+        raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no hold-up group "
+                             f"with {MIN_BINS_PER_NODE} bins after {t_from_s:g} s: run them longer")
+    donor = int(np.argmax(measured.sum(axis=1)))
+    for i in range(n_sp):
+        have = np.flatnonzero(measured[i])
+        for j in np.flatnonzero(~measured[i]):
+            e = int(have[np.argmin(np.abs(have - j))])
+            carry = i != donor and measured[donor, j] and measured[donor, e]
+            for arr in (S, D, c):
+                v, vd = arr[i], arr[donor]
+                if carry:
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        f = np.where(vd[e] > 0, vd[j] / vd[e], 1.0)
+                    v[j] = v[e] * f
+                else:
+                    v[j] = v[e]
+    S[~np.isfinite(S)] = 0.0                   # a class that never held mass at this speed
+    S[:, :, -1] = 0.0
+    table = HoldUpTable(nodes, S, D, c, measured)
+    prov = dict(group_ratio=r, min_bins_per_node=MIN_BINS_PER_NODE, min_class_share=MIN_CLASS_SHARE,
+                bins_per_node=count.tolist(), donor_speed_rpm=float(speeds[donor]),
+                from_s=float(t_from_s),
+                note="realised rates of the DEM's kinetics bins grouped by hold-up (all bins "
+                     "from the window's start to each run's end); groups a speed did not reach "
+                     "carry the donor speed's shape (an assumption: the hold-up dependence has "
+                     "the same shape at every speed)")
+    return table, prov
+
+
 def run_kinetics(root, rotor_speed_rpm, seed, duration_s, element_radius_m=None, log=None,
                  progress=False, runs_dir=None):
     """One batch mill in fines mode; returns a record: its kinetics bins, its series (time,
@@ -126,10 +221,13 @@ def root_digest(root):
 
 def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=WINDOW_FROM_S,
               element_radius_m=None, log=print, progress=False, runs_dir=None, run_durations=None,
-              window_to_s=None):
+              window_to_s=None, hold_up_dependent=True):
     """Kinetics at each speed (pooled over seeds) -> ``BatchGrinding`` with provenance.
     ``run_durations`` {speed: s} runs some speeds longer (for a check beyond the window,
-    which ends at ``window_to_s``, default ``duration_s``)."""
+    which ends at ``window_to_s``, default ``duration_s``). With ``hold_up_dependent`` the
+    model carries the realised rates as functions of the hold-up (``hold_up_table``, from
+    every bin after the window's start, the longer runs' included); the window's pooled
+    spectrum rates are stored either way."""
     window_to_s = duration_s if window_to_s is None else window_to_s
     if duration_s <= window_from_s:
         raise ParameterError(f"duration_s = {duration_s:g} s must exceed the window start "
@@ -138,6 +236,7 @@ def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=
     t0 = time.time()
     rows, tables, runs = [], [], []
     names = b = None
+    bins_by_speed = {}
     for n in sorted(float(x) for x in speeds_rpm):
         tots = []
         for sd in seeds:
@@ -145,6 +244,7 @@ def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=
             rec = run_kinetics(root, n, sd, max(T, duration_s), element_radius_m,
                                progress=progress, runs_dir=runs_dir)
             names, b = tuple(rec["classes"]), np.asarray(rec["progeny"], float)
+            bins_by_speed.setdefault(n, []).extend(rec["bins"])
             tot = kinetics_from_bins(rec["bins"], window_from_s, window_to_s)
             r = rates(tot)
             tots.append(tot)
@@ -172,11 +272,15 @@ def calibrate(speeds_rpm, seeds, duration_s=0.2, root_model=None, window_from_s=
         pooled={f"{n:g}": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                 for n, r in rows},
         runs=runs)
-    return batch_grinding_from_rates(names, b, rows, meta)
+    hold_up = None
+    if hold_up_dependent:
+        hold_up, meta["hold_up_table"] = hold_up_table(bins_by_speed, window_from_s, names)
+    return batch_grinding_from_rates(names, b, rows, meta, hold_up)
 
 
-def batch_grinding_from_rates(names, progeny, rows, meta=None):
-    """``BatchGrinding`` from [(speed r/min, ``rates(...)``), ...] (at rest: all zero)."""
+def batch_grinding_from_rates(names, progeny, rows, meta=None, hold_up=None):
+    """``BatchGrinding`` from [(speed r/min, ``rates(...)``), ...] (at rest: all zero);
+    ``hold_up`` a ``HoldUpTable`` over the same speeds (without the rest row, added here)."""
     rows = sorted(rows, key=lambda x: x[0])
     sp = np.array([0.0] + [n for n, _ in rows])
     K = len(names)
@@ -184,7 +288,14 @@ def batch_grinding_from_rates(names, progeny, rows, meta=None):
     S[:, -1] = 0.0
     D = np.array([0.0] + [r["screen_rate_per_s"] for _, r in rows])
     c = np.array([0.0] + [r["specific_power_W_kg"] for _, r in rows])
-    return BatchGrinding(tuple(names), np.asarray(progeny, float), sp, S, D, c, dict(meta or {}))
+    if hold_up is not None:
+        from model.scenarios.mill.population_balance import HoldUpTable
+        z = lambda a: np.concatenate([np.zeros((1,) + a.shape[1:], a.dtype), a])
+        hold_up = HoldUpTable(hold_up.hold_up_kg, z(hold_up.selection_per_s),
+                              z(hold_up.screen_rate_per_s), z(hold_up.specific_power_W_kg),
+                              z(hold_up.measured))
+    return BatchGrinding(tuple(names), np.asarray(progeny, float), sp, S, D, c, dict(meta or {}),
+                         hold_up)
 
 
 def main(argv=None):
@@ -200,6 +311,8 @@ def main(argv=None):
                     "calibration resumes)")
     ap.add_argument("--element-radius", type=float, default=None,
                     help="m (default: the mill's; the fines law needs a fit at it)")
+    ap.add_argument("--pooled-only", action="store_true",
+                    help="leave out the hold-up table (the rates of the window, constant over a batch)")
     ap.add_argument("--long", default="", help="SPEED:SECONDS,...: run these speeds longer "
                     "(the window still ends at --duration; for python -m cosim.studies.mill_horizon --check)")
     a = ap.parse_args(argv)
@@ -211,7 +324,8 @@ def main(argv=None):
         longer = {float(k): float(v) for k, v in (x.split(":") for x in a.long.split(",") if x.strip())}
         m = calibrate(speeds, seeds, a.duration, a.root_model, a.window_from,
                       element_radius_m=a.element_radius, progress=sys.stderr.isatty(),
-                      runs_dir=a.runs, run_durations=longer)
+                      runs_dir=a.runs, run_durations=longer,
+                      hold_up_dependent=not a.pooled_only)
     except ParameterError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -39,6 +39,7 @@ rates are first order: per kg, independent of how much is in the mill).
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import pickle
@@ -55,8 +56,75 @@ REDUCED_FILE = PARAMS_DIR / "mill_reduced.json"
 
 
 @dataclass(frozen=True)
+class HoldUpTable:
+    """The rates as functions of the chamber's hold-up M at each tabulated speed, measured in
+    the DEM's kinetics bins grouped by their hold-up (``model.scenarios.mill.kinetics.
+    hold_up_table``). The nodes are the geometric centres of the groups; between nodes the
+    rates are linear in log M, outside the nodes they stay at the end node's values."""
+    hold_up_kg: np.ndarray             # (m,) ascending
+    selection_per_s: np.ndarray        # (n, m, K), the first speed 0 (all zero)
+    screen_rate_per_s: np.ndarray      # (n, m)
+    specific_power_W_kg: np.ndarray    # (n, m)
+    measured: np.ndarray               # (n, m) bool: the node had enough DEM bins at that speed
+
+    def to_dict(self):
+        return dict(hold_up_kg=self.hold_up_kg.tolist(), selection_per_s=self.selection_per_s.tolist(),
+                    screen_rate_per_s=self.screen_rate_per_s.tolist(),
+                    specific_power_W_kg=self.specific_power_W_kg.tolist(),
+                    measured=self.measured.astype(bool).tolist())
+
+    @staticmethod
+    def from_dict(d, n_speeds, K):
+        t = HoldUpTable(np.asarray(d["hold_up_kg"], float), np.asarray(d["selection_per_s"], float),
+                        np.asarray(d["screen_rate_per_s"], float),
+                        np.asarray(d["specific_power_W_kg"], float),
+                        np.asarray(d["measured"], bool))
+        m = t.hold_up_kg.size
+        if (m < 1 or t.selection_per_s.shape != (n_speeds, m, K)
+                or t.screen_rate_per_s.shape != (n_speeds, m)
+                or t.specific_power_W_kg.shape != (n_speeds, m) or t.measured.shape != (n_speeds, m)):
+            raise ParameterError("reduced mill model: the shapes of hold_up_table do not match "
+                                 "speeds_rpm, class_names and its hold_up_kg")
+        if np.any(t.hold_up_kg <= 0) or np.any(np.diff(t.hold_up_kg) <= 0):
+            raise ParameterError("reduced mill model: hold_up_table.hold_up_kg must be > 0 and increase")
+        if (np.any(t.selection_per_s < 0) or np.any(t.screen_rate_per_s < 0)
+                or np.any(t.specific_power_W_kg < 0)):
+            raise ParameterError("reduced mill model: hold_up_table rates must be >= 0")
+        return t
+
+    def at(self, i, hold_up_kg):
+        """(S (K,), D, c) at speed row i and this hold-up."""
+        return _at_hold_up(self.rows(self.selection_per_s[i], self.screen_rate_per_s[i],
+                                     self.specific_power_W_kg[i]), hold_up_kg)
+
+    def rows(self, S, D, c):
+        """Node rows (m, K), (m,), (m,) in the form ``_at_hold_up`` reads (plain data)."""
+        return ([math.log(x) for x in self.hold_up_kg], np.asarray(S, float),
+                [float(x) for x in D], [float(x) for x in c])
+
+
+def _at_hold_up(rows, hold_up_kg):
+    """(S, D, c) from ``HoldUpTable.rows`` at this hold-up: linear in log M, held at the ends."""
+    lm, S, D, c = rows
+    l = min(max(math.log(max(hold_up_kg, 1e-300)), lm[0]), lm[-1])
+    j = min(max(bisect.bisect_left(lm, l) - 1, 0), max(len(lm) - 2, 0))
+    j1 = min(j + 1, len(lm) - 1)
+    w = 0.0 if j1 == j else (l - lm[j]) / (lm[j1] - lm[j])
+    return (1.0 - w) * S[j] + w * S[j1], (1.0 - w) * D[j] + w * D[j1], (1.0 - w) * c[j] + w * c[j1]
+
+
+#: the hold-up dependent model's sub-steps: the hold-up changes by at most this share within
+#: one (the rates are taken at its midpoint), and a sub-step is at most MAX_SUBSTEP_S long
+HOLD_UP_CHANGE_PER_SUBSTEP = 0.02
+MAX_SUBSTEP_S = 0.05
+
+
+@dataclass(frozen=True)
 class BatchGrinding:
-    """Rates of the batch grinding equation at tabulated rotor speeds (ascending, r/min)."""
+    """Rates of the batch grinding equation at tabulated rotor speeds (ascending, r/min).
+    With a ``hold_up`` table the rates also depend on the chamber's hold-up (the model is then
+    non-linear in the masses and advanced in sub-steps); without one they are the window's
+    pooled rates, constant over a batch."""
     class_names: tuple
     progeny: np.ndarray            # b[j, k] (K x K), columns of the breaking classes sum to 1
     speeds_rpm: np.ndarray         # (n,), the first 0
@@ -64,6 +132,7 @@ class BatchGrinding:
     screen_rate_per_s: np.ndarray  # (n,): D
     specific_power_W_kg: np.ndarray  # (n,): c
     meta: dict = field(default_factory=dict)
+    hold_up: HoldUpTable | None = None
 
     @property
     def n_classes(self):
@@ -73,20 +142,40 @@ class BatchGrinding:
     def max_speed_rpm(self):
         return float(self.speeds_rpm[-1])
 
-    def rates(self, rotor_speed_rpm):
-        """(S (K,), D, c) at this speed, linear in speed between the tabulated ones."""
+    def rates(self, rotor_speed_rpm, hold_up_kg=None):
+        """(S (K,), D, c) at this speed, linear in speed between the tabulated ones; with a
+        hold-up (kg) and a hold-up table, at that hold-up (else the window's pooled rates)."""
         n = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.max_speed_rpm, unit="r/min")
         sp = self.speeds_rpm
+        if hold_up_kg is not None and self.hold_up is not None:
+            return _at_hold_up(self._hold_up_rows_at(n), hold_up_kg)
         S = np.array([np.interp(n, sp, self.selection_per_s[:, k]) for k in range(self.n_classes)])
         return (S, float(np.interp(n, sp, self.screen_rate_per_s)),
                 float(np.interp(n, sp, self.specific_power_W_kg)))
 
-    def generator(self, rotor_speed_rpm, feed_kg_s=0.0):
+    def _hold_up_rows_at(self, n):
+        """The table's rows interpolated to speed n (kept for the last few speeds)."""
+        cache = self.__dict__.setdefault("_hold_up_rows", {})
+        f = cache.get(n)
+        if f is None:
+            sp, t = self.speeds_rpm, self.hold_up
+            i = int(np.clip(np.searchsorted(sp, n) - 1, 0, sp.size - 2))
+            w = (n - sp[i]) / (sp[i + 1] - sp[i])
+            mix = lambda a: (1.0 - w) * a[i] + w * a[i + 1]
+            if len(cache) >= 64:
+                cache.clear()
+            f = cache[n] = t.rows(mix(t.selection_per_s), mix(t.screen_rate_per_s),
+                                  mix(t.specific_power_W_kg))
+        return f
+
+    def generator(self, rotor_speed_rpm, feed_kg_s=0.0, hold_up_kg=None):
         """The matrix of the augmented linear system x' = G x, x = (m_0..m_K-1, P, E, 1):
         class masses (kg), mass passed (kg), material work (J), and a constant 1 carrying
-        the feed into class 0."""
+        the feed into class 0 (the rates at ``hold_up_kg``, see ``rates``)."""
+        return self._generator(*self.rates(rotor_speed_rpm, hold_up_kg), feed_kg_s)
+
+    def _generator(self, S, D, c, feed_kg_s):
         K = self.n_classes
-        S, D, c = self.rates(rotor_speed_rpm)
         G = np.zeros((K + 3, K + 3))
         for k in range(K - 1):
             G[k, k] -= S[k]
@@ -99,8 +188,8 @@ class BatchGrinding:
         return G
 
     def propagator(self, dt_s, rotor_speed_rpm, feed_kg_s=0.0):
-        """exp(G dt): kept for the last few input combinations (a co-simulation repeats the
-        same step size and inputs)."""
+        """exp(G dt) of the pooled rates: kept for the last few input combinations (a
+        co-simulation repeats the same step size and inputs)."""
         dt = float(f"{float(dt_s):.12g}")           # t_k+1 - t_k of a regular grid, as one
         key = (dt, float(rotor_speed_rpm), float(feed_kg_s))
         cache = self.__dict__.setdefault("_propagators", {})
@@ -112,16 +201,42 @@ class BatchGrinding:
         return P
 
     def advance(self, state, dt_s, rotor_speed_rpm, feed_kg_s=0.0):
-        """The state (class masses, passed, work) after ``dt_s`` at constant inputs (exact)."""
+        """The state (class masses, passed, work) after ``dt_s`` at constant inputs: exact
+        with the pooled rates; with a hold-up table in sub-steps, each exact at the rates of
+        its midpoint hold-up (mass is conserved to round-off either way)."""
         x = np.append(np.asarray(state, float), 1.0)
-        return (self.propagator(dt_s, rotor_speed_rpm, feed_kg_s) @ x)[:-1]
+        if self.hold_up is None:
+            return (self.propagator(dt_s, rotor_speed_rpm, feed_kg_s) @ x)[:-1]
+        K = self.n_classes
+        n = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.max_speed_rpm, unit="r/min")
+        rows = self._hold_up_rows_at(n)
+        lo = float(self.hold_up.hold_up_kg[0])
+        left = float(dt_s)
+        while left > 1e-15:
+            M = float(x[:K].sum())
+            S, D, c = _at_hold_up(rows, M)
+            if feed_kg_s == 0.0 and (M <= lo or D == 0.0):
+                # without feed, below the lowest node (the hold-up only falls) or with
+                # nothing passing (it stays), the rates are constant: one exact step
+                x = expm(self._generator(S, D, c, 0.0) * left) @ x
+                break
+            dM = feed_kg_s - D * float(x[K - 1])
+            h = min(left, MAX_SUBSTEP_S,
+                    HOLD_UP_CHANGE_PER_SUBSTEP * max(M, lo) / max(abs(dM), 1e-300))
+            x = expm(self._generator(*_at_hold_up(rows, max(M + 0.5 * h * dM, 0.0)), feed_kg_s) * h) @ x
+            left -= h
+        return x[:-1]
 
     def to_dict(self):
-        return dict(class_names=list(self.class_names), progeny=self.progeny.tolist(),
-                    speeds_rpm=self.speeds_rpm.tolist(),
-                    selection_per_s=self.selection_per_s.tolist(),
-                    screen_rate_per_s=self.screen_rate_per_s.tolist(),
-                    specific_power_W_kg=self.specific_power_W_kg.tolist(), meta=self.meta)
+        d = dict(class_names=list(self.class_names), progeny=self.progeny.tolist(),
+                 speeds_rpm=self.speeds_rpm.tolist(),
+                 selection_per_s=self.selection_per_s.tolist(),
+                 screen_rate_per_s=self.screen_rate_per_s.tolist(),
+                 specific_power_W_kg=self.specific_power_W_kg.tolist())
+        if self.hold_up is not None:
+            d["hold_up_table"] = self.hold_up.to_dict()
+        d["meta"] = self.meta
+        return d
 
     @staticmethod
     def from_dict(d):
@@ -142,7 +257,9 @@ class BatchGrinding:
         cols = b[:, :K - 1].sum(axis=0)
         if np.any(np.abs(cols - 1.0) > 1e-9):
             raise ParameterError("reduced mill model: the progeny columns must sum to 1")
-        return BatchGrinding(tuple(d["class_names"]), b, sp, S, D, c, dict(d.get("meta", {})))
+        hu = d.get("hold_up_table")
+        hu = HoldUpTable.from_dict(hu, len(sp), K) if hu is not None else None
+        return BatchGrinding(tuple(d["class_names"]), b, sp, S, D, c, dict(d.get("meta", {})), hu)
 
 
 def load_reduced(path=None) -> BatchGrinding:
@@ -350,15 +467,16 @@ def removals_from_record(rec):
 
 
 def predict_eta(model: BatchGrinding, x, t0_s, times_s, rotor_speed_rpm, fed_kg, arrivals=None,
-                removals=None):
+                removals=None, with_work=False):
     """eta at ``times_s`` (>= t0_s) from the state ``x`` at ``t0_s``, constant speed;
     ``arrivals`` (times, cumulative mass entered) feeds the chamber between the times;
     ``removals`` (times, cumulative mass) takes that much out of the chamber after each
     interval, from every class in proportion (to follow a DEM that stops resolving some
-    of its material)."""
-    out, t = [], float(t0_s)
+    of its material). ``with_work``: also the material work since ``t0_s`` (J) at the times."""
+    out, work, t = [], [], float(t0_s)
     x = np.asarray(x, float)
     K = model.n_classes
+    w0 = float(x[K + 1])
     for te in times_s:
         if te > t:
             f = 0.0
@@ -375,4 +493,15 @@ def predict_eta(model: BatchGrinding, x, t0_s, times_s, rotor_speed_rpm, fed_kg,
                     x[:K] *= max(0.0, 1.0 - dm / held)
             t = te
         out.append(float(x[K]) / fed_kg)
-    return np.array(out)
+        work.append(float(x[K + 1]) - w0)
+    return (np.array(out), np.array(work)) if with_work else np.array(out)
+
+
+def work_from_record(rec, t0_s, times_s):
+    """The DEM's shaft work on the material (J) from ``t0_s`` to each of ``times_s``: its
+    kinetics bins' work, summed over the bins from ``t0_s`` and linear within a bin."""
+    from model.scenarios.mill.fines import KINETICS_BIN_S
+    bins = [b for b in rec["bins"] if b["t0_s"] >= t0_s - 1e-12]
+    tb = np.array([t0_s] + [b["t0_s"] + KINETICS_BIN_S for b in bins])
+    cum = np.concatenate([[0.0], np.cumsum([b["energy_J"] for b in bins])])
+    return np.interp(np.asarray(times_s, float), tb, cum)

@@ -135,3 +135,118 @@ def test_the_mass_a_dem_run_fed_the_chamber_is_on_the_hold_ups_time_base_and_nev
     np.testing.assert_allclose(t, [1e-3, 2e-3, 3e-3, 4e-3])
     # 0.5; 0.8 + 0.05; 0.9 + 0.1 + 0.2 = 1.2 -> the batch; then never less
     np.testing.assert_allclose(e, [0.5, 0.85, 1.0, 1.0], rtol=1e-12)
+
+
+def toy_hold_up(m=None):
+    """The toy with rates that rise as the hold-up falls (x2 between 20 g and 1 g)."""
+    from model.scenarios.mill.population_balance import HoldUpTable
+    m = m or toy()
+    K = m.n_classes
+    nodes = np.array([1e-3, 5e-3, 2e-2])
+    f = np.array([2.0, 1.4, 1.0])
+    S = m.selection_per_s[:, None, :] * f[None, :, None]
+    D = m.screen_rate_per_s[:, None] * f[None, :]
+    c = m.specific_power_W_kg[:, None] * f[None, :]
+    meas = np.ones((3, 3), bool)
+    meas[0] = False
+    return BatchGrinding(m.class_names, m.progeny, m.speeds_rpm, m.selection_per_s,
+                         m.screen_rate_per_s, m.specific_power_W_kg, {},
+                         HoldUpTable(nodes, S, D, c, meas))
+
+
+def test_hold_up_rates_interpolate_in_log_hold_up_and_stay_at_the_end_nodes():
+    m = toy_hold_up()
+    S20, D20, c20 = m.rates(3000.0, 2e-2)
+    np.testing.assert_allclose(S20, m.selection_per_s[2])
+    S1, D1, _ = m.rates(3000.0, 1e-3)
+    np.testing.assert_allclose(S1, 2.0 * m.selection_per_s[2])
+    # halfway in log between 1 and 5 g: the factor 1.7; beyond the nodes: the end values
+    assert m.rates(3000.0, np.sqrt(5e-6))[1] == pytest.approx(1.7 * D20)
+    assert m.rates(3000.0, 1e-5)[1] == pytest.approx(D1)
+    assert m.rates(3000.0, 0.5)[1] == pytest.approx(D20)
+    # speed: linear between the rows, nothing at rest; without a hold-up the pooled rates
+    assert m.rates(2250.0, 2e-2)[1] == pytest.approx(0.5 * (0.4 + 1.0) * D20)
+    assert m.rates(0.0, 3e-3)[1] == 0.0
+    assert m.rates(3000.0)[1] == pytest.approx(m.screen_rate_per_s[2])
+
+
+def test_hold_up_dependent_step_follows_an_ode_integration_and_conserves_mass():
+    """The sub-steps (rates at each one's midpoint hold-up) against a tight ODE integration of
+    the non-linear system, with feed and without; mass to round-off."""
+    m = toy_hold_up()
+    K = m.n_classes
+
+    def rhs(feed):
+        def f(t, x):
+            S, D, c = m.rates(2600.0, max(x[:K].sum(), 0.0))
+            dx = np.zeros(K + 2)
+            for k in range(K - 1):
+                dx[k] -= S[k] * x[k]
+                for j in range(k + 1, K):
+                    dx[j] += m.progeny[j, k] * S[k] * x[k]
+            dx[K - 1] -= D * x[K - 1]
+            dx[K] = D * x[K - 1]
+            dx[0] += feed
+            dx[K + 1] = c * x[:K].sum()
+            return dx
+        return f
+
+    for feed, T in ((0.0, 1.5), (0.02, 0.6)):
+        x0 = np.zeros(K + 2)
+        x0[0] = 0.0263
+        ref = solve_ivp(rhs(feed), (0, T), x0, rtol=1e-10, atol=1e-14, method="DOP853").y[:, -1]
+        got = m.advance(x0, T, 2600.0, feed)
+        np.testing.assert_allclose(got[K], ref[K], rtol=2e-3)          # passed
+        np.testing.assert_allclose(got[:K], ref[:K], rtol=5e-3, atol=2e-6 * 0.0263)
+        np.testing.assert_allclose(got[K + 1], ref[K + 1], rtol=2e-3)  # work
+        assert got[:K + 1].sum() == pytest.approx(0.0263 + feed * T, rel=1e-12)
+        # the same time in many short calls (a co-simulation) gives the same state
+        x = x0
+        for _ in range(60):
+            x = m.advance(x, T / 60, 2600.0, feed)
+        np.testing.assert_allclose(x[:K + 1], got[:K + 1], rtol=2e-3, atol=1e-9)
+    # the hold-up dependence matters here: the pooled (20 g) rates pass less
+    pooled = BatchGrinding(m.class_names, m.progeny, m.speeds_rpm, m.selection_per_s,
+                           m.screen_rate_per_s, m.specific_power_W_kg)
+    x0 = np.zeros(K + 2)
+    x0[0] = 0.0263
+    assert m.advance(x0, 0.5, 2600.0)[K] > 1.05 * pooled.advance(x0, 0.5, 2600.0)[K]
+
+
+def test_a_hold_up_table_round_trips_and_a_wrong_one_is_refused():
+    m = toy_hold_up()
+    d = m.to_dict()
+    m2 = BatchGrinding.from_dict(d)
+    np.testing.assert_array_equal(m2.hold_up.selection_per_s, m.hold_up.selection_per_s)
+    assert m2.rates(2000.0, 4e-3)[2] == m.rates(2000.0, 4e-3)[2]
+    bad = m.to_dict()
+    bad["hold_up_table"]["hold_up_kg"] = [1e-3, 5e-3]
+    with pytest.raises(ParameterError, match="hold_up_table"):
+        BatchGrinding.from_dict(bad)
+    bad = m.to_dict()
+    bad["hold_up_table"]["hold_up_kg"] = [1e-3, 5e-3, 4e-3]
+    with pytest.raises(ParameterError, match="increase"):
+        BatchGrinding.from_dict(bad)
+
+
+def test_thirty_seconds_of_the_committed_reduced_mill_in_short_steps():
+    """The committed calibration (hold-up dependent) through ReducedMill: 30 s of feed and
+    grinding in 0.1 s steps, mass balanced, eta rising. (Speed: make bench, mill_reduced.)"""
+    from model.scenarios.mill.population_balance import load_reduced
+    m = load_reduced()
+    assert m.hold_up is not None
+    rm = ReducedMill(m, 0.00526, 100, 2840.0)
+    rm.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.005)
+    etas = []
+    for k in range(1, 301):
+        row = rm.step_to(0.1 * k)
+        etas.append(row["eta"])
+    assert row["fed_mass_kg"] == pytest.approx(0.15)
+    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(0.15, rel=1e-10)
+    assert 0.9 < row["eta"] < 1 and row["power_W"] > 0
+    assert etas[-1] > etas[10]
+    # its state (the FMU's get/set FMU state) round-trips with the table's caches in it
+    s = rm.get_state()
+    a = rm.step_to(31.0)
+    rm.restore(s)
+    assert rm.step_to(31.0) == a
