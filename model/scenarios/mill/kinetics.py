@@ -10,17 +10,19 @@
 Runs batch mills in ``screen_model="fines"`` (the default batch of 5 segments) at each speed
 and seed and reads their kinetics bins (``FinesMixin.kinetics_bins``: impacts, the mass
 each impact would break per class, the mass broken, the chamber's class masses x time, the
-mass passed and the shaft work, per millisecond). Over the window from ``WINDOW_FROM``
-(the batch is in the chamber) to the end, pooled over the seeds:
+mass passed and the shaft work, per millisecond). The model's rates (``hold_up_table``):
+every bin from ``WINDOW_FROM`` (the batch is in the chamber) to each run's end, pooled over
+the seeds and grouped by the bin's hold-up, with the realised rates of each group
 
-* S_k = sum_impacts m_i s_k(W_i) / integral of the chamber mass dt  (1/s)
-* D   = mass passed / integral of the fines held in the chamber dt   (1/s)
-* c   = shaft work on the material / integral of the chamber mass dt  (W/kg)
+* S_k(M) = mass broken out of class k / integral of class k's mass dt  (1/s)
+* D(M)   = mass passed / integral of the fines held in the chamber dt   (1/s)
+* c(M)   = shaft work on the material / integral of the chamber mass dt  (W/kg)
 
-with their seed-to-seed spread. The realised selection (mass broken out of class k over
-the integral of class k's mass) is stored beside S as a check of the first-order form.
-Writes the ``BatchGrinding`` table (``model.scenarios.mill.population_balance``) with its
-provenance: runs, settings, git commit, wall time.
+Beside them, over the window from ``WINDOW_FROM`` to ``--duration``, the pooled spectrum
+rates S_k = sum_impacts m_i s_k(W_i) / integral of the chamber mass dt, D and c, with their
+seed-to-seed spread (the model of sessions 15-20; ``--pooled-only`` writes a file with only
+these). Writes the ``BatchGrinding`` table (``model.scenarios.mill.population_balance``)
+with its provenance: runs, settings, git commit, wall time.
 """
 from __future__ import annotations
 

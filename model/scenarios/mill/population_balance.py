@@ -15,27 +15,43 @@ those horizons: with m_k the chamber's mass in class k (coarse to fine, the clas
 mass is conserved exactly (the columns of b sum to 1). The shaft power is the material's
 share c (W per kg in the chamber) times the chamber's mass, plus the root model's no-load
 loss (its effects, ``model.effects``). The system is linear with constant coefficients
-over a step of constant inputs: it is advanced exactly by a matrix exponential (no time
-step limit; 30 s in a few hundred steps takes milliseconds).
+over a step of constant inputs if the rates are constant: then it is advanced exactly by a
+matrix exponential (no time step limit).
 
 Where the rates come from (``model.scenarios.mill.kinetics``: not fitted to the breakage
-rate): the DEM mill in ``screen_model="fines"`` logs every impact on an element with its
-specific energy W; the fines law gives the share of class k one impact breaks,
-s_k(W) = 1 - exp(-f_mat x_k max(0, W - W_min,k)). The selection rate is the
-impact-energy spectrum's mean over the element mass in the chamber,
-S_k = sum over impacts of m_i s_k(W_i) / integral of the chamber mass dt (impacts per kg
-and second, weighted by what each breaks), so it is defined for every class, also those
-the short DEM run never filled. The progeny b_kj is the fines law's own matrix. The screen
-rate D is the DEM's mass passed per second over the fines held in the chamber; c is the
-DEM's shaft work over the integral of the chamber mass. Each is measured at a few rotor
-speeds (``model/parameters/mill_reduced.json``, with the runs and the commit) and
-interpolated linearly in speed; at rest (0 r/min) nothing breaks, passes or draws power.
+rate): the DEM mill in ``screen_model="fines"`` logs per millisecond every impact on an
+element with its specific energy W, and what the fines law broke out of each class on it.
+The model's rates are the DEM's *realised* ones, as functions of the chamber's hold-up M
+(the ``hold_up_table``, since session 21): the kinetics bins of each speed's runs grouped by
+their hold-up, and in each group
+
+    S_k(M) = mass broken out of class k / integral of class k's mass dt
+    D(M)   = mass passed / integral of the fines held dt
+    c(M)   = shaft work on the material / integral of M dt
+
+The progeny b_kj is the fines law's own matrix. With rates that depend on M the system is
+non-linear; it is advanced in sub-steps over which M changes by at most 2 %, each exact
+(a matrix exponential) at the rates of its midpoint hold-up, so mass is still conserved to
+round-off. Why realised and why the hold-up: in the DEM the coarse material is not where
+the blows are hardest (the coarsest class loses 17 /s at 2840 r/min where the impact
+spectrum averaged over the chamber predicts 21 /s), and the rates per kg change as the
+chamber empties (S_1 7.4 /s at 10 g, 10.9 /s at 1.6 g; D 27 /s at 10 g, 8-17 /s below
+0.3 g). A file without the table (``--pooled-only``) uses the window's pooled spectrum
+rates, constant over a batch: S_k = sum over impacts of m_i s_k(W_i) / integral of the
+chamber mass dt, with s_k(W) = 1 - exp(-f_mat x_k max(0, W - W_min,k)), D and c as above
+over the window. Each is measured at a few rotor speeds (``model/parameters/
+mill_reduced.json``, with the runs and the commit) and interpolated linearly in speed; at
+rest (0 r/min) nothing breaks, passes or draws power. Hold-ups a speed's runs did not reach
+carry the shape of the speed that reached the most (an assumption, in the file's
+provenance); beyond the table's ends the rates stay at the end values.
 
 What it leaves out, by construction: the DEM's unresolved remainder (an element taken out
 at ``fines_mass_floor`` of its mass keeps its material as "retained", which never passes;
 here that material is still ground), the transient of a segment falling through the chute
-(fed mass enters class 0 at once), and any change of the kinetics with the hold-up (the
-rates are first order: per kg, independent of how much is in the mill).
+(fed mass enters class 0 at once), and any state beyond the class masses and the hold-up
+(how the material is distributed over the chamber, the bonds still intact): at a given
+hold-up the rates are those the DEM's batch had at that hold-up, also under a continuous
+feed.
 """
 from __future__ import annotations
 
