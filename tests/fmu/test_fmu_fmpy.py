@@ -199,14 +199,16 @@ def test_the_reduced_fidelity_runs_the_study_horizon_and_matches_the_library(fmu
         lib.append(m.step_to(t)["eta_fed"])
     b = run_fmpy({str(fmu_path)!r}, dict(fidelity="reduced", hammer_count=6), inp, stop_time_s=1.0, step_s=0.5)
     bad = dict(status=b["status"], log=[str(x) for x in b["log"]])
-    print(json.dumps(dict(r=r, wall=wall, lib=lib, bad=bad)))
+    print(json.dumps(dict(r=r, wall=wall, lib=lib, bad=bad, m_seg=segment_mass_kg(load_root_model()))))
     """
     out, _ = run_script(code, tmp_path)
     r = out["r"]
     eta = np.array(r["breakage_rate"])
     fed = np.array(r["fed_mass_kg"])
-    assert fed[-1] == pytest.approx(0.0263, rel=1e-9)
-    assert np.all(np.diff(eta) >= -1e-12) and 0.0 < eta[-1] <= 1.0
+    # whole segments, as the DEM feeds them: the 5 whose half is credited by 1 s
+    assert fed[-1] == pytest.approx(5 * out["m_seg"], rel=1e-12)
+    t = np.array(r["time_s"])
+    assert np.all(np.diff(eta[t >= 1.0]) >= -1e-12) and 0.0 < eta[-1] <= 1.0
     np.testing.assert_allclose(eta[1:], out["lib"], rtol=1e-9, atol=1e-12)
     passed = np.array(r["discharged_mass_kg"])
     np.testing.assert_allclose(eta[fed > 0], passed[fed > 0] / fed[fed > 0], rtol=1e-9)

@@ -12,11 +12,14 @@ and seed and reads their kinetics bins (``FinesMixin.kinetics_bins``: impacts, t
 each impact would break per class, the mass broken, the chamber's class masses x time, the
 mass passed and the shaft work, per millisecond). The model's rates (``hold_up_table``):
 every bin from ``WINDOW_FROM`` (the batch is in the chamber) to each run's end, pooled over
-the seeds and grouped by the bin's hold-up, with the realised rates of each group
+the seeds and grouped by the bin's hold-up M, with the realised rates of each group
 
 * S_k(M) = mass broken out of class k / integral of class k's mass dt  (1/s)
 * D(M)   = mass passed / integral of the fines held in the chamber dt   (1/s)
-* c(M)   = shaft work on the material / integral of the chamber mass dt  (W/kg)
+
+and every bin with material grouped by its coarse share f = m_0 / M for
+
+* c(f)   = shaft work on the material / integral of the chamber mass dt  (W/kg)
 
 Beside them, over the window from ``WINDOW_FROM`` to ``--duration``, the pooled spectrum
 rates S_k = sum_impacts m_i s_k(W_i) / integral of the chamber mass dt, D and c, with their
@@ -82,17 +85,49 @@ def rates(tot):
 HOLD_UP_GROUP_RATIO = math.sqrt(2.0)
 MIN_BINS_PER_NODE = 10
 MIN_CLASS_SHARE = 1e-3
+#: the specific power's groups by coarse share m_0 / M (edges; the nodes are their midpoints)
+COARSE_SHARE_EDGES = (0.0, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8,
+                      0.9, 1.0)
 
 
-def hold_up_table(bins_by_speed, t_from_s, names):
-    """The realised rates as functions of the hold-up, from the kinetics bins starting at or
-    after ``t_from_s`` of each speed's runs (``{speed: [bins of all its seeds]}``), grouped
-    by their hold-up M (the bin's mean chamber mass) on one geometric grid for all speeds:
+def _carry_donor_shape(v, measured, donor):
+    """Fill v[i, j] (n x m [x K]) where ``measured[i, j]`` is False: from speed i's nearest
+    measured node e, times the donor speed's shape v_donor(j) / v_donor(e) where the donor
+    measured both and v_donor(e) > 0, else v(e) itself."""
+    for i in range(v.shape[0]):
+        have = np.flatnonzero(measured[i])
+        if not have.size:
+            continue
+        for j in np.flatnonzero(~measured[i]):
+            e = int(have[np.argmin(np.abs(have - j))])
+            if i != donor and measured[donor, j] and measured[donor, e]:
+                vd = v[donor]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    f = np.where(vd[e] > 0, vd[j] / vd[e], 1.0)
+                v[i, j] = v[i, e] * f
+            else:
+                v[i, j] = v[i, e]
+
+
+def hold_up_table(bins_by_speed, t_from_s, names, power_from_s=0.0):
+    """The realised rates as functions of the chamber's state, from the kinetics bins of each
+    speed's runs (``{speed: [bins of all its seeds]}``).
+
+    S and D from the bins starting at or after ``t_from_s``, grouped by their hold-up M (the
+    bin's mean chamber mass) on one geometric grid for all speeds:
 
     * S_k(M) = mass broken out of class k / integral of class k's mass dt (what the fines law
       did on the impacts of the elements that carried class k, not the spectrum's mean over
-      the chamber: in the DEM the intact material is not where the blows are hardest);
-    * D(M) = mass passed / integral of the fines held dt;  c(M) = shaft work / integral of M dt.
+      the chamber: in the DEM the coarse material is not where the blows are hardest);
+    * D(M) = mass passed / integral of the fines held dt.
+
+    The specific power from the bins starting at or after ``power_from_s`` (by default all:
+    the feed's arrival included, where the coarse share is highest), grouped by the coarse
+    share f = m_0 / M (``COARSE_SHARE_EDGES``): c(f) = shaft work / integral of M dt. The
+    work goes mostly into the material still at the element scale: at 2840 r/min c is
+    ~45 kW/kg with f < 0.2 and 90-180 kW/kg with f > 0.6, at any hold-up; grouped by the
+    hold-up instead, a continuously fed mill (whose hold-up is small but whose fresh
+    segments are intact) drew 26 % more work than that table gave.
 
     A class's rate in a group where it holds less than ``MIN_CLASS_SHARE`` of the mass is the
     nearest group's that has it. Groups a speed never reached are filled from its nearest
@@ -102,38 +137,41 @@ def hold_up_table(bins_by_speed, t_from_s, names):
     from model.scenarios.mill.population_balance import HoldUpTable
     K = len(names)
     speeds = sorted(bins_by_speed)
-    sel = {n: [b for b in bins_by_speed[n] if b["t0_s"] >= t_from_s - 1e-12 and b["duration_s"] > 0]
-           for n in speeds}
+    n_sp = len(speeds)
+
+    def after(t0):
+        out = {n: [b for b in bins_by_speed[n] if b["t0_s"] >= t0 - 1e-12 and b["duration_s"] > 0
+                   and np.sum(b["class_kg_s"]) > 0] for n in speeds}
+        if not any(out.values()):
+            raise ParameterError(f"no kinetics bins with material after {t0:g} s")
+        return out
+
+    # ---- S and D by hold-up
+    sel = after(t_from_s)
     hold = {n: np.array([np.sum(b["class_kg_s"]) / b["duration_s"] for b in sel[n]]) for n in speeds}
-    allM = np.concatenate([h[h > 0] for h in hold.values()])
-    if allM.size == 0:
-        raise ParameterError(f"no kinetics bins with material after {t_from_s:g} s")
+    allM = np.concatenate([hold[n] for n in speeds])
     r = HOLD_UP_GROUP_RATIO
-    lo = math.log(allM.min()) / math.log(r)
-    e0 = math.floor(lo)
+    e0 = math.floor(math.log(allM.min()) / math.log(r))
     m = max(1, int(math.ceil(math.log(allM.max()) / math.log(r) - e0 + 1e-12)))
     edges = r ** (e0 + np.arange(m + 1, dtype=float))
     nodes = np.sqrt(edges[:-1] * edges[1:])
-    n_sp = len(speeds)
     S = np.full((n_sp, m, K), np.nan)
     D = np.full((n_sp, m), np.nan)
-    c = np.full((n_sp, m), np.nan)
     count = np.zeros((n_sp, m), int)
     for i, n in enumerate(speeds):
         g = np.clip(np.searchsorted(edges, hold[n], side="right") - 1, 0, m - 1)
         for j in range(m):
-            grp = [b for b, gj, M in zip(sel[n], g, hold[n]) if gj == j and M > 0]
+            grp = [b for b, gj in zip(sel[n], g) if gj == j]
             count[i, j] = len(grp)
             if len(grp) < MIN_BINS_PER_NODE:
                 continue
             ck = sum(np.asarray(b["class_kg_s"], float) for b in grp)
             br = sum(np.asarray(b["broken_kg"], float) for b in grp)
             with np.errstate(divide="ignore", invalid="ignore"):
-                s = np.where(ck >= MIN_CLASS_SHARE * ck.sum(), br / ck, np.nan)
-            s[-1] = 0.0
-            S[i, j] = s
+                s_ = np.where(ck >= MIN_CLASS_SHARE * ck.sum(), br / ck, np.nan)
+            s_[-1] = 0.0
+            S[i, j] = s_
             D[i, j] = sum(b["passed_kg"] for b in grp) / ck[-1] if ck[-1] > 0 else 0.0
-            c[i, j] = sum(b["energy_J"] for b in grp) / ck.sum()
         for k in range(K - 1):                 # classes too thin in a measured group
             have = np.flatnonzero(np.isfinite(S[i, :, k]))
             for j in np.flatnonzero(count[i] >= MIN_BINS_PER_NODE):
@@ -145,29 +183,44 @@ def hold_up_table(bins_by_speed, t_from_s, names):
         raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no hold-up group "
                              f"with {MIN_BINS_PER_NODE} bins after {t_from_s:g} s: run them longer")
     donor = int(np.argmax(measured.sum(axis=1)))
-    for i in range(n_sp):
-        have = np.flatnonzero(measured[i])
-        for j in np.flatnonzero(~measured[i]):
-            e = int(have[np.argmin(np.abs(have - j))])
-            carry = i != donor and measured[donor, j] and measured[donor, e]
-            for arr in (S, D, c):
-                v, vd = arr[i], arr[donor]
-                if carry:
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        f = np.where(vd[e] > 0, vd[j] / vd[e], 1.0)
-                    v[j] = v[e] * f
-                else:
-                    v[j] = v[e]
+    _carry_donor_shape(S, measured, donor)
+    _carry_donor_shape(D, measured, donor)
     S[~np.isfinite(S)] = 0.0                   # a class that never held mass at this speed
     S[:, :, -1] = 0.0
-    table = HoldUpTable(nodes, S, D, c, measured)
+
+    # ---- c by coarse share
+    psel = after(power_from_s)
+    fe = np.asarray(COARSE_SHARE_EDGES, float)
+    p = fe.size - 1
+    shares = 0.5 * (fe[:-1] + fe[1:])
+    c = np.full((n_sp, p), np.nan)
+    pcount = np.zeros((n_sp, p), int)
+    for i, n in enumerate(speeds):
+        f = np.array([b["class_kg_s"][0] / np.sum(b["class_kg_s"]) for b in psel[n]])
+        g = np.clip(np.searchsorted(fe, f, side="right") - 1, 0, p - 1)
+        for j in range(p):
+            grp = [b for b, gj in zip(psel[n], g) if gj == j]
+            pcount[i, j] = len(grp)
+            if len(grp) >= MIN_BINS_PER_NODE:
+                c[i, j] = sum(b["energy_J"] for b in grp) / sum(np.sum(b["class_kg_s"]) for b in grp)
+    pmeas = pcount >= MIN_BINS_PER_NODE
+    if not pmeas.any(axis=1).all():
+        bad = [f"{speeds[i]:g}" for i in range(n_sp) if not pmeas[i].any()]
+        raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no coarse-share "
+                             f"group with {MIN_BINS_PER_NODE} bins: run them longer")
+    pdonor = int(np.argmax(pmeas.sum(axis=1)))
+    _carry_donor_shape(c, pmeas, pdonor)
+
+    table = HoldUpTable(nodes, S, D, measured, shares, c, pmeas)
     prov = dict(group_ratio=r, min_bins_per_node=MIN_BINS_PER_NODE, min_class_share=MIN_CLASS_SHARE,
                 bins_per_node=count.tolist(), donor_speed_rpm=float(speeds[donor]),
-                from_s=float(t_from_s),
-                note="realised rates of the DEM's kinetics bins grouped by hold-up (all bins "
-                     "from the window's start to each run's end); groups a speed did not reach "
-                     "carry the donor speed's shape (an assumption: the hold-up dependence has "
-                     "the same shape at every speed)")
+                from_s=float(t_from_s), coarse_share_edges=list(COARSE_SHARE_EDGES),
+                power_bins_per_node=pcount.tolist(), power_donor_speed_rpm=float(speeds[pdonor]),
+                power_from_s=float(power_from_s),
+                note="realised rates of the DEM's kinetics bins: S and D grouped by hold-up (bins "
+                     "from the window's start to each run's end), c grouped by the coarse share "
+                     "m_0 / M (all bins); groups a speed did not reach carry the donor speed's "
+                     "shape (an assumption: the dependence has the same shape at every speed)")
     return table, prov
 
 
@@ -293,9 +346,10 @@ def batch_grinding_from_rates(names, progeny, rows, meta=None, hold_up=None):
     if hold_up is not None:
         from model.scenarios.mill.population_balance import HoldUpTable
         z = lambda a: np.concatenate([np.zeros((1,) + a.shape[1:], a.dtype), a])
-        hold_up = HoldUpTable(hold_up.hold_up_kg, z(hold_up.selection_per_s),
-                              z(hold_up.screen_rate_per_s), z(hold_up.specific_power_W_kg),
-                              z(hold_up.measured))
+        t = hold_up
+        hold_up = HoldUpTable(t.hold_up_kg, z(t.selection_per_s), z(t.screen_rate_per_s),
+                              z(t.measured), t.coarse_share, z(t.specific_power_W_kg),
+                              z(t.power_measured))
     return BatchGrinding(tuple(names), np.asarray(progeny, float), sp, S, D, c, dict(meta or {}),
                          hold_up)
 

@@ -21,37 +21,42 @@ matrix exponential (no time step limit).
 Where the rates come from (``model.scenarios.mill.kinetics``: not fitted to the breakage
 rate): the DEM mill in ``screen_model="fines"`` logs per millisecond every impact on an
 element with its specific energy W, and what the fines law broke out of each class on it.
-The model's rates are the DEM's *realised* ones, as functions of the chamber's hold-up M
-(the ``hold_up_table``, since session 21): the kinetics bins of each speed's runs grouped by
-their hold-up, and in each group
+The model's rates are the DEM's *realised* ones, as functions of the chamber's state (the
+``hold_up_table``, since session 21): the kinetics bins of each speed's runs grouped by
+their hold-up M for
 
     S_k(M) = mass broken out of class k / integral of class k's mass dt
     D(M)   = mass passed / integral of the fines held dt
-    c(M)   = shaft work on the material / integral of M dt
 
-The progeny b_kj is the fines law's own matrix. With rates that depend on M the system is
-non-linear; it is advanced in sub-steps over which M changes by at most 2 %, each exact
-(a matrix exponential) at the rates of its midpoint hold-up, so mass is still conserved to
-round-off. Why realised and why the hold-up: in the DEM the coarse material is not where
+and by their coarse share f = m_0 / M (the share still in the coarsest class) for
+
+    c(f)   = shaft work on the material / integral of M dt
+
+The progeny b_kj is the fines law's own matrix. With rates that depend on the state the
+system is non-linear; it is advanced in sub-steps over which M changes by at most 2 % and
+f by at most 0.02, each exact (a matrix exponential) at the rates of its midpoint state, so
+mass is still conserved to round-off. Why realised and why the hold-up: in the DEM the coarse material is not where
 the blows are hardest (the coarsest class loses 17 /s at 2840 r/min where the impact
 spectrum averaged over the chamber predicts 21 /s), and the rates per kg change as the
 chamber empties (S_1 7.4 /s at 10 g, 10.9 /s at 1.6 g; D 27 /s at 10 g, 8-17 /s below
-0.3 g). A file without the table (``--pooled-only``) uses the window's pooled spectrum
-rates, constant over a batch: S_k = sum over impacts of m_i s_k(W_i) / integral of the
+0.3 g); the work goes into the material still at the element scale (c ~45 kW/kg with
+f < 0.2, 90-180 kW/kg with f > 0.6, at any hold-up: a continuously fed mill, with a small
+hold-up of fresh segments, draws what its coarse share says). A file without the table
+(``--pooled-only``) uses the window's pooled spectrum rates, constant over a batch: S_k = sum over impacts of m_i s_k(W_i) / integral of the
 chamber mass dt, with s_k(W) = 1 - exp(-f_mat x_k max(0, W - W_min,k)), D and c as above
 over the window. Each is measured at a few rotor speeds (``model/parameters/
 mill_reduced.json``, with the runs and the commit) and interpolated linearly in speed; at
-rest (0 r/min) nothing breaks, passes or draws power. Hold-ups a speed's runs did not reach
-carry the shape of the speed that reached the most (an assumption, in the file's
-provenance); beyond the table's ends the rates stay at the end values.
+rest (0 r/min) nothing breaks, passes or draws power. Hold-ups (coarse shares) a speed's
+runs did not reach carry the shape of the speed that reached the most (an assumption, in
+the file's provenance); beyond the table's ends the rates stay at the end values.
 
 What it leaves out, by construction: the DEM's unresolved remainder (an element taken out
 at ``fines_mass_floor`` of its mass keeps its material as "retained", which never passes;
 here that material is still ground), the transient of a segment falling through the chute
-(fed mass enters class 0 at once), and any state beyond the class masses and the hold-up
-(how the material is distributed over the chamber, the bonds still intact): at a given
-hold-up the rates are those the DEM's batch had at that hold-up, also under a continuous
-feed.
+(fed mass enters class 0 at once), and any state beyond the class masses (how the
+material is distributed over the chamber, the bonds still intact): at a given hold-up the
+selection and screen rates are those the DEM's batch had at that hold-up, also under a
+continuous feed (where the DEM, given one fresh segment at a time, grinds faster).
 """
 from __future__ import annotations
 
@@ -73,65 +78,89 @@ REDUCED_FILE = PARAMS_DIR / "mill_reduced.json"
 
 @dataclass(frozen=True)
 class HoldUpTable:
-    """The rates as functions of the chamber's hold-up M at each tabulated speed, measured in
-    the DEM's kinetics bins grouped by their hold-up (``model.scenarios.mill.kinetics.
-    hold_up_table``). The nodes are the geometric centres of the groups; between nodes the
-    rates are linear in log M, outside the nodes they stay at the end node's values."""
+    """The rates as functions of the chamber's state at each tabulated speed, measured in the
+    DEM's kinetics bins (``model.scenarios.mill.kinetics.hold_up_table``): S and D of the
+    hold-up M (bins grouped by M; the nodes are the groups' geometric centres, linear in log
+    M between them), the specific power c of the coarse share f = m_0 / M (the share of the
+    hold-up still in the coarsest class; bins grouped by f, linear in f). Outside the nodes
+    the values stay at the end node's."""
     hold_up_kg: np.ndarray             # (m,) ascending
     selection_per_s: np.ndarray        # (n, m, K), the first speed 0 (all zero)
     screen_rate_per_s: np.ndarray      # (n, m)
-    specific_power_W_kg: np.ndarray    # (n, m)
-    measured: np.ndarray               # (n, m) bool: the node had enough DEM bins at that speed
+    measured: np.ndarray               # (n, m) bool: the group had enough DEM bins at that speed
+    coarse_share: np.ndarray           # (p,) ascending, in [0, 1]
+    specific_power_W_kg: np.ndarray    # (n, p)
+    power_measured: np.ndarray         # (n, p) bool
 
     def to_dict(self):
         return dict(hold_up_kg=self.hold_up_kg.tolist(), selection_per_s=self.selection_per_s.tolist(),
                     screen_rate_per_s=self.screen_rate_per_s.tolist(),
+                    measured=self.measured.astype(bool).tolist(),
+                    coarse_share=self.coarse_share.tolist(),
                     specific_power_W_kg=self.specific_power_W_kg.tolist(),
-                    measured=self.measured.astype(bool).tolist())
+                    power_measured=self.power_measured.astype(bool).tolist())
 
     @staticmethod
     def from_dict(d, n_speeds, K):
-        t = HoldUpTable(np.asarray(d["hold_up_kg"], float), np.asarray(d["selection_per_s"], float),
-                        np.asarray(d["screen_rate_per_s"], float),
-                        np.asarray(d["specific_power_W_kg"], float),
-                        np.asarray(d["measured"], bool))
-        m = t.hold_up_kg.size
-        if (m < 1 or t.selection_per_s.shape != (n_speeds, m, K)
-                or t.screen_rate_per_s.shape != (n_speeds, m)
-                or t.specific_power_W_kg.shape != (n_speeds, m) or t.measured.shape != (n_speeds, m)):
+        try:
+            t = HoldUpTable(*(np.asarray(d[k], bool if k.endswith("measured") else float)
+                              for k in ("hold_up_kg", "selection_per_s", "screen_rate_per_s",
+                                        "measured", "coarse_share", "specific_power_W_kg",
+                                        "power_measured")))
+        except KeyError as e:
+            raise ParameterError(f"reduced mill model: hold_up_table has no {e.args[0]}") from None
+        m, p = t.hold_up_kg.size, t.coarse_share.size
+        if (m < 1 or p < 1 or t.selection_per_s.shape != (n_speeds, m, K)
+                or t.screen_rate_per_s.shape != (n_speeds, m) or t.measured.shape != (n_speeds, m)
+                or t.specific_power_W_kg.shape != (n_speeds, p)
+                or t.power_measured.shape != (n_speeds, p)):
             raise ParameterError("reduced mill model: the shapes of hold_up_table do not match "
-                                 "speeds_rpm, class_names and its hold_up_kg")
+                                 "speeds_rpm, class_names, its hold_up_kg and its coarse_share")
         if np.any(t.hold_up_kg <= 0) or np.any(np.diff(t.hold_up_kg) <= 0):
             raise ParameterError("reduced mill model: hold_up_table.hold_up_kg must be > 0 and increase")
+        if np.any(t.coarse_share < 0) or np.any(t.coarse_share > 1) or np.any(np.diff(t.coarse_share) <= 0):
+            raise ParameterError("reduced mill model: hold_up_table.coarse_share must increase "
+                                 "within [0, 1]")
         if (np.any(t.selection_per_s < 0) or np.any(t.screen_rate_per_s < 0)
                 or np.any(t.specific_power_W_kg < 0)):
             raise ParameterError("reduced mill model: hold_up_table rates must be >= 0")
         return t
 
-    def at(self, i, hold_up_kg):
-        """(S (K,), D, c) at speed row i and this hold-up."""
-        return _at_hold_up(self.rows(self.selection_per_s[i], self.screen_rate_per_s[i],
-                                     self.specific_power_W_kg[i]), hold_up_kg)
-
     def rows(self, S, D, c):
-        """Node rows (m, K), (m,), (m,) in the form ``_at_hold_up`` reads (plain data)."""
+        """Node rows S (m, K), D (m,), c (p,) in the form ``_at_hold_up`` and ``_power_at``
+        read (plain data)."""
         return ([math.log(x) for x in self.hold_up_kg], np.asarray(S, float),
-                [float(x) for x in D], [float(x) for x in c])
+                [float(x) for x in D], [float(x) for x in self.coarse_share], [float(x) for x in c])
+
+
+def _weights(nodes, v):
+    """(j, j1, w): v between nodes[j] and nodes[j1] at weight w, held at the ends."""
+    v = min(max(v, nodes[0]), nodes[-1])
+    j = min(max(bisect.bisect_left(nodes, v) - 1, 0), max(len(nodes) - 2, 0))
+    j1 = min(j + 1, len(nodes) - 1)
+    return j, j1, (0.0 if j1 == j else (v - nodes[j]) / (nodes[j1] - nodes[j]))
 
 
 def _at_hold_up(rows, hold_up_kg):
-    """(S, D, c) from ``HoldUpTable.rows`` at this hold-up: linear in log M, held at the ends."""
-    lm, S, D, c = rows
-    l = min(max(math.log(max(hold_up_kg, 1e-300)), lm[0]), lm[-1])
-    j = min(max(bisect.bisect_left(lm, l) - 1, 0), max(len(lm) - 2, 0))
-    j1 = min(j + 1, len(lm) - 1)
-    w = 0.0 if j1 == j else (l - lm[j]) / (lm[j1] - lm[j])
-    return (1.0 - w) * S[j] + w * S[j1], (1.0 - w) * D[j] + w * D[j1], (1.0 - w) * c[j] + w * c[j1]
+    """(S, D) from ``HoldUpTable.rows`` at this hold-up: linear in log M, held at the ends."""
+    lm, S, D = rows[:3]
+    j, j1, w = _weights(lm, math.log(max(hold_up_kg, 1e-300)))
+    return (1.0 - w) * S[j] + w * S[j1], (1.0 - w) * D[j] + w * D[j1]
 
 
-#: the hold-up dependent model's sub-steps: the hold-up changes by at most this share within
-#: one (the rates are taken at its midpoint), and a sub-step is at most MAX_SUBSTEP_S long
+def _power_at(rows, coarse_share):
+    """c from ``HoldUpTable.rows`` at this coarse share: linear in it, held at the ends."""
+    f, c = rows[3:]
+    j, j1, w = _weights(f, coarse_share)
+    return (1.0 - w) * c[j] + w * c[j1]
+
+
+#: the state-dependent model's sub-steps: the hold-up changes by at most this share and the
+#: coarse share by at most this much within one (the rates are taken at its midpoint); a
+#: sub-step is MIN_SUBSTEP_S to MAX_SUBSTEP_S long
 HOLD_UP_CHANGE_PER_SUBSTEP = 0.02
+COARSE_SHARE_CHANGE_PER_SUBSTEP = 0.02
+MIN_SUBSTEP_S = 1e-5
 MAX_SUBSTEP_S = 0.05
 
 
@@ -158,13 +187,20 @@ class BatchGrinding:
     def max_speed_rpm(self):
         return float(self.speeds_rpm[-1])
 
-    def rates(self, rotor_speed_rpm, hold_up_kg=None):
-        """(S (K,), D, c) at this speed, linear in speed between the tabulated ones; with a
-        hold-up (kg) and a hold-up table, at that hold-up (else the window's pooled rates)."""
+    def rates(self, rotor_speed_rpm, hold_up_kg=None, coarse_share=None):
+        """(S (K,), D, c) at this speed, linear in speed between the tabulated ones. With a
+        hold-up table: S and D at ``hold_up_kg`` and c at ``coarse_share`` (m_0 / M) where
+        given; the window's pooled rates for what is not given or without a table."""
         n = check_range("rotor_speed_rpm", rotor_speed_rpm, 0.0, self.max_speed_rpm, unit="r/min")
         sp = self.speeds_rpm
-        if hold_up_kg is not None and self.hold_up is not None:
-            return _at_hold_up(self._hold_up_rows_at(n), hold_up_kg)
+        if self.hold_up is not None and (hold_up_kg is not None or coarse_share is not None):
+            S, D, c = self.rates(n)
+            rows = self._hold_up_rows_at(n)
+            if hold_up_kg is not None:
+                S, D = _at_hold_up(rows, hold_up_kg)
+            if coarse_share is not None:
+                c = _power_at(rows, coarse_share)
+            return S, D, c
         S = np.array([np.interp(n, sp, self.selection_per_s[:, k]) for k in range(self.n_classes)])
         return (S, float(np.interp(n, sp, self.screen_rate_per_s)),
                 float(np.interp(n, sp, self.specific_power_W_kg)))
@@ -184,11 +220,11 @@ class BatchGrinding:
                                   mix(t.specific_power_W_kg))
         return f
 
-    def generator(self, rotor_speed_rpm, feed_kg_s=0.0, hold_up_kg=None):
+    def generator(self, rotor_speed_rpm, feed_kg_s=0.0, hold_up_kg=None, coarse_share=None):
         """The matrix of the augmented linear system x' = G x, x = (m_0..m_K-1, P, E, 1):
         class masses (kg), mass passed (kg), material work (J), and a constant 1 carrying
-        the feed into class 0 (the rates at ``hold_up_kg``, see ``rates``)."""
-        return self._generator(*self.rates(rotor_speed_rpm, hold_up_kg), feed_kg_s)
+        the feed into class 0 (the rates at ``hold_up_kg`` and ``coarse_share``, see ``rates``)."""
+        return self._generator(*self.rates(rotor_speed_rpm, hold_up_kg, coarse_share), feed_kg_s)
 
     def _generator(self, S, D, c, feed_kg_s):
         K = self.n_classes
@@ -218,8 +254,9 @@ class BatchGrinding:
 
     def advance(self, state, dt_s, rotor_speed_rpm, feed_kg_s=0.0):
         """The state (class masses, passed, work) after ``dt_s`` at constant inputs: exact
-        with the pooled rates; with a hold-up table in sub-steps, each exact at the rates of
-        its midpoint hold-up (mass is conserved to round-off either way)."""
+        with the pooled rates; with a hold-up table in sub-steps over which the hold-up and
+        the coarse share change little, each exact at the rates of its midpoint state (mass
+        is conserved to round-off either way)."""
         x = np.append(np.asarray(state, float), 1.0)
         if self.hold_up is None:
             return (self.propagator(dt_s, rotor_speed_rpm, feed_kg_s) @ x)[:-1]
@@ -228,19 +265,34 @@ class BatchGrinding:
         rows = self._hold_up_rows_at(n)
         lo = float(self.hold_up.hold_up_kg[0])
         left = float(dt_s)
+        h_prev = MAX_SUBSTEP_S
         while left > 1e-15:
             M = float(x[:K].sum())
-            S, D, c = _at_hold_up(rows, M)
+            S, D = _at_hold_up(rows, M)
             if feed_kg_s == 0.0 and (M <= lo or D == 0.0):
                 # without feed, below the lowest node (the hold-up only falls) or with
-                # nothing passing (it stays), the rates are constant: one exact step
+                # nothing passing (it stays), S and D are constant: one exact step, c at
+                # the coarse share of its start
+                c = _power_at(rows, float(x[0]) / M if M > 0 else 0.0)
                 x = expm(self._generator(S, D, c, 0.0) * left) @ x
                 break
-            dM = feed_kg_s - D * float(x[K - 1])
-            h = min(left, MAX_SUBSTEP_S,
-                    HOLD_UP_CHANGE_PER_SUBSTEP * max(M, lo) / max(abs(dM), 1e-300))
-            x = expm(self._generator(*_at_hold_up(rows, max(M + 0.5 * h * dM, 0.0)), feed_kg_s) * h) @ x
+            # a trial step at the start's rates gives the sub-step's end state; the step is
+            # halved until the hold-up and the coarse share change little over it, then
+            # taken at the rates of the mean of its start and the trial's end
+            f0 = float(x[0]) / M if M > 0 else 0.0
+            h = min(left, MAX_SUBSTEP_S, 2.0 * h_prev)
+            while True:
+                x1 = expm(self._generator(S, D, _power_at(rows, f0), feed_kg_s) * h) @ x
+                M1 = float(x1[:K].sum())
+                f1 = float(x1[0]) / M1 if M1 > 0 else 0.0
+                if h <= MIN_SUBSTEP_S or (abs(M1 - M) <= HOLD_UP_CHANGE_PER_SUBSTEP * max(M, lo)
+                                          and abs(f1 - f0) <= COARSE_SHARE_CHANGE_PER_SUBSTEP):
+                    break
+                h *= 0.5
+            Sm, Dm = _at_hold_up(rows, 0.5 * (M + M1))
+            x = expm(self._generator(Sm, Dm, _power_at(rows, 0.5 * (f0 + f1)), feed_kg_s) * h) @ x
             left -= h
+            h_prev = h
         return x[:-1]
 
     def to_dict(self):
@@ -314,11 +366,25 @@ def batch_curve(model: BatchGrinding, fed_kg, times_s, rotor_speed_rpm, loss_W=0
 class ReducedMill:
     """The reduced-order mill behind the FMU's ``fidelity = "reduced"``: the run-time API of
     ``HammerMill`` in ``feed_mode="controlled"`` (``set_inputs``, ``step_to``, ``observe``,
-    ``get_state`` / ``from_state``) and rows with the same keys the FMU reads."""
+    ``get_state`` / ``from_state``) and rows with the same keys the FMU reads.
 
-    #: a root segment's mass (kg) for the segment count (as the DEM's pool)
+    The feed, as the DEM's controlled feed (``feed="segments"``, the default): the feed rate
+    adds to a mass credit, and a whole segment enters the chamber (class 0) the moment the
+    credit reaches half a segment's mass, so the fed mass follows the integral of the feed
+    rate to within half a segment; once the pool's ``segment_pool`` segments are in, the
+    feed stops (``pool_exhausted_s``: when the credit asks for more). The DEM's segment also
+    falls down the chute first (~0.05 s), which this model leaves out. With
+    ``feed="continuous"`` the feed rate enters class 0 as a rate (the pool as a mass)."""
+
+    FEEDS = ("segments", "continuous")
+
     def __init__(self, model: BatchGrinding, segment_mass_kg, segment_pool, max_rotor_speed_rpm,
-                 loss=None, log=None):
+                 loss=None, log=None, feed="segments"):
+        if feed not in self.FEEDS:
+            raise ParameterError(f"feed = {feed!r}; allowed: {', '.join(self.FEEDS)}")
+        self.feed = feed
+        self.feed_credit_kg = 0.0
+        self.n_released = 0
         self.model = model
         self.segment_mass_kg = float(segment_mass_kg)
         self.segment_pool = int(segment_pool)
@@ -356,6 +422,9 @@ class ReducedMill:
             self.feed_rate_kg_s = f
 
     def step_to(self, t_s):
+        if self.feed == "segments":
+            self._step_segments(float(t_s))
+            return self.observe()
         dt = float(t_s) - self.time_s
         if dt > 0:
             pool = self.segment_pool * self.segment_mass_kg
@@ -371,6 +440,36 @@ class ReducedMill:
             if dt > 0:
                 self._advance(dt, feed)
         return self.observe()
+
+    def _step_segments(self, t_end):
+        """Advance to ``t_end`` without feed into the chamber, releasing whole segments at the
+        times the feed rate's credit reaches half a segment."""
+        m = self.segment_mass_kg
+        while self.time_s < t_end:
+            rate = self.feed_rate_kg_s
+            more = self.n_released < self.segment_pool
+            counting = more or self.pool_exhausted_s is None
+            t_ev = math.inf
+            if rate > 0 and counting:
+                need = (0.5 * m if more else 0.0) - self.feed_credit_kg
+                t_ev = self.time_s + max(need, 0.0) / rate
+            t_next = min(t_ev, t_end)
+            if t_next > self.time_s:
+                if counting:
+                    self.feed_credit_kg += rate * (t_next - self.time_s)
+                self._advance(t_next - self.time_s, 0.0)
+                self.time_s = t_next                   # exactly (no drift from the sums)
+            if t_ev > t_end:
+                break
+            if more:                                   # a segment enters the chamber
+                self.x[0] += m
+                self.fed_kg += m
+                self.feed_credit_kg -= m
+                self.n_released += 1
+            else:                                      # the feed asks for more than the pool
+                self.pool_exhausted_s = self.time_s
+                self.log(f"t = {self.time_s:.4f} s: all {self.segment_pool} segments of the "
+                         f"pool are fed; the feed stops")
 
     def _advance(self, dt, feed):
         w0 = self.x[-1]

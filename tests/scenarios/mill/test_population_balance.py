@@ -79,8 +79,10 @@ def test_thirty_seconds_of_the_reduced_mill_in_co_simulation_steps():
     for k in range(1, 301):                       # 0.1 s communication steps
         row = rm.step_to(0.1 * k)
     assert row["time_s"] == pytest.approx(30.0)
-    assert row["fed_mass_kg"] == pytest.approx(0.06)
-    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(0.06, rel=1e-10)
+    # whole segments of 5.26 g, released when the credit reaches half of one: 11 by 30 s
+    assert row["fed_mass_kg"] == pytest.approx(11 * 0.00526, rel=1e-12)
+    assert row["n_fed_segments"] == 11
+    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(11 * 0.00526, rel=1e-10)
     assert 0 < row["eta"] < 1
     assert row["power_W"] > 0
 
@@ -89,9 +91,13 @@ def test_reduced_mill_pool_state_and_bad_input():
     m = toy()
     rm = ReducedMill(m, 0.005, 2, 3000.0)
     rm.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.01)
+    # segments enter when the credit reaches half of one: at 0.25 and 0.75 s
+    assert rm.step_to(0.24)["fed_mass_kg"] == 0.0
+    assert rm.step_to(0.26)["fed_mass_kg"] == pytest.approx(0.005)
     rm.step_to(0.5)
     s = rm.get_state()
     a = rm.step_to(2.0)
+    # the pool is used up once the feed asks for more than it holds (as the DEM's)
     assert rm.pool_exhausted_s == pytest.approx(1.0) and a["fed_mass_kg"] == pytest.approx(0.01)
     rm.restore(s)
     b = rm.step_to(2.0)
@@ -100,6 +106,13 @@ def test_reduced_mill_pool_state_and_bad_input():
         rm.set_inputs(rotor_speed_rpm=3500.0)
     with pytest.raises(ParameterError, match="max_rotor_speed_rpm"):
         ReducedMill(m, 0.005, 2, 4000.0)
+    with pytest.raises(ParameterError, match="feed = 'hopper'; allowed: segments, continuous"):
+        ReducedMill(m, 0.005, 2, 3000.0, feed="hopper")
+    # the continuous feed: the rate itself, the pool as a mass
+    rc = ReducedMill(m, 0.005, 2, 3000.0, feed="continuous")
+    rc.set_inputs(rotor_speed_rpm=2840.0, feed_rate_kg_s=0.01)
+    assert rc.step_to(0.5)["fed_mass_kg"] == pytest.approx(0.005)
+    assert rc.step_to(2.0)["fed_mass_kg"] == pytest.approx(0.01) and rc.pool_exhausted_s == pytest.approx(1.0)
 
 
 def test_broken_mass_is_recovered_from_the_change_of_the_class_masses():
@@ -138,20 +151,21 @@ def test_the_mass_a_dem_run_fed_the_chamber_is_on_the_hold_ups_time_base_and_nev
 
 
 def toy_hold_up(m=None):
-    """The toy with rates that rise as the hold-up falls (x2 between 20 g and 1 g)."""
+    """The toy with rates that rise as the hold-up falls (x2 between 20 g and 1 g) and a
+    specific power that rises with the coarse share (x3 from none to all)."""
     from model.scenarios.mill.population_balance import HoldUpTable
     m = m or toy()
-    K = m.n_classes
     nodes = np.array([1e-3, 5e-3, 2e-2])
     f = np.array([2.0, 1.4, 1.0])
     S = m.selection_per_s[:, None, :] * f[None, :, None]
     D = m.screen_rate_per_s[:, None] * f[None, :]
-    c = m.specific_power_W_kg[:, None] * f[None, :]
+    shares = np.array([0.0, 0.5, 1.0])
+    c = m.specific_power_W_kg[:, None] * np.array([1.0, 1.5, 3.0])[None, :]
     meas = np.ones((3, 3), bool)
     meas[0] = False
     return BatchGrinding(m.class_names, m.progeny, m.speeds_rpm, m.selection_per_s,
                          m.screen_rate_per_s, m.specific_power_W_kg, {},
-                         HoldUpTable(nodes, S, D, c, meas))
+                         HoldUpTable(nodes, S, D, meas, shares, c, meas.copy()))
 
 
 def test_hold_up_rates_interpolate_in_log_hold_up_and_stay_at_the_end_nodes():
@@ -168,6 +182,12 @@ def test_hold_up_rates_interpolate_in_log_hold_up_and_stay_at_the_end_nodes():
     assert m.rates(2250.0, 2e-2)[1] == pytest.approx(0.5 * (0.4 + 1.0) * D20)
     assert m.rates(0.0, 3e-3)[1] == 0.0
     assert m.rates(3000.0)[1] == pytest.approx(m.screen_rate_per_s[2])
+    # the specific power follows the coarse share (linear between its nodes), not the hold-up
+    c0 = m.specific_power_W_kg[2]
+    assert m.rates(3000.0, 2e-2, 0.25)[2] == pytest.approx(1.25 * c0)
+    assert m.rates(3000.0, 1e-3, 0.25)[2] == pytest.approx(1.25 * c0)
+    assert m.rates(3000.0, 1e-3, 1.0)[2] == pytest.approx(3.0 * c0)
+    assert m.rates(3000.0, 1e-3)[2] == pytest.approx(c0)              # no share: pooled c
 
 
 def test_hold_up_dependent_step_follows_an_ode_integration_and_conserves_mass():
@@ -178,7 +198,8 @@ def test_hold_up_dependent_step_follows_an_ode_integration_and_conserves_mass():
 
     def rhs(feed):
         def f(t, x):
-            S, D, c = m.rates(2600.0, max(x[:K].sum(), 0.0))
+            M = max(x[:K].sum(), 0.0)
+            S, D, c = m.rates(2600.0, M, x[0] / M if M > 0 else 0.0)
             dx = np.zeros(K + 2)
             for k in range(K - 1):
                 dx[k] -= S[k] * x[k]
@@ -241,8 +262,8 @@ def test_thirty_seconds_of_the_committed_reduced_mill_in_short_steps():
     for k in range(1, 301):
         row = rm.step_to(0.1 * k)
         etas.append(row["eta"])
-    assert row["fed_mass_kg"] == pytest.approx(0.15)
-    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(0.15, rel=1e-10)
+    assert abs(row["fed_mass_kg"] - 0.15) <= 0.5 * 0.00526 + 1e-12
+    assert row["discharged_mass_kg"] + row["chamber_mass_kg"] == pytest.approx(row["fed_mass_kg"], rel=1e-10)
     assert 0.9 < row["eta"] < 1 and row["power_W"] > 0
     assert etas[-1] > etas[10]
     # its state (the FMU's get/set FMU state) round-trips with the table's caches in it
