@@ -11,7 +11,9 @@ calibration, ``python -m model.scenarios.mill.kinetics``) compares it with every
 run at that speed that is longer than the calibration window: the reduced model starts from
 the DEM's state at the window's start (class masses in the chamber, mass passed) and runs
 on, fed as the DEM's chamber received the rest of the batch from the chute; ``check.csv`` and ``check.png``
-hold eta(t) of both, with the DEM's seed scatter.
+hold eta(t) of both, with the DEM's seed scatter. Runs in that folder fed as the FMU feeds
+(``model.scenarios.mill.kinetics.run_kinetics(..., feed_rate_kg_s=F)``) are compared from an
+empty chamber on (``check_fed.csv``, and the lines printed).
 """
 from __future__ import annotations
 
@@ -56,7 +58,8 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
     recs = []
     for p in sorted(Path(runs_dir).glob("kinetics_*.json")):
         r = json.loads(p.read_text())
-        if abs(r["rotor_speed_rpm"] - rotor_speed_rpm) < 1e-6 and r["duration_s"] > t_cal + 1e-9:
+        if (abs(r["rotor_speed_rpm"] - rotor_speed_rpm) < 1e-6 and r["duration_s"] > t_cal + 1e-9
+                and r.get("feed_rate_kg_s") is None):
             recs.append(r)
     if not recs:
         raise ParameterError(f"no DEM run at {rotor_speed_rpm:g} r/min longer than the "
@@ -95,6 +98,39 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
                 dem_retained_mean=ret.mean(axis=0), dem_mean=dem.mean(axis=0), dem_sd=sd,
                 reduced_mean=red.mean(axis=0), seeds=seeds, t_from_s=t_a,
                 calibration_until_s=t_cal)
+
+
+def check_fed_against_dem(model, runs_dir, rotor_speed_rpm):
+    """The reduced model under a feed: every stored DEM run at this speed fed as the FMU feeds
+    it (``run_kinetics(..., feed_rate_kg_s=...)``), against the reduced model from an empty
+    chamber at 0 s, fed as the DEM's chamber received the segments. Per run: the breakage
+    rate (passed / fed so far) of both on the DEM's output times, the material work of both.
+    None if there is no such run."""
+    from model.scenarios.mill.population_balance import (arrivals_from_record, predict_eta,
+                                                         work_from_record)
+    out = []
+    for p in sorted(Path(runs_dir).glob("kinetics_*.json")):
+        r = json.loads(p.read_text())
+        if r.get("feed_rate_kg_s") is None or abs(r["rotor_speed_rpm"] - rotor_speed_rpm) > 1e-6:
+            continue
+        ser = r["series"]
+        t = np.asarray(ser["time_s"], float)
+        fed = np.asarray(ser["fed_mass_kg"], float)
+        K = model.n_classes
+        arr = arrivals_from_record(r)
+        # on the bins' own times (1 ms): a segment enters within one bin, not spread over an
+        # output interval (10 ms: 2 % of a segment's passage late at 2840 r/min)
+        tf = np.union1d(t, arr[0][arr[0] <= t[-1]])
+        pf, wf = predict_eta(model, np.zeros(K + 2), 0.0, tf, rotor_speed_rpm, 1.0,
+                             arrivals=arr, with_work=True)
+        passed, work = np.interp(t, tf, pf), np.interp(t, tf, wf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            red = np.where(fed > 0, passed / fed, 0.0)
+        out.append(dict(seed=r["seed"], feed_rate_kg_s=r["feed_rate_kg_s"], time_s=t,
+                        dem_eta=np.asarray(ser["eta"], float), reduced_eta=red,
+                        dem_work_J=float(work_from_record(r, 0.0, [t[-1]])[0]),
+                        reduced_work_J=float(work[-1]), fed_kg=float(fed[-1])))
+    return out or None
 
 
 def through_fmu(fmu_path, rotor_speed_rpm=2840.0, until_s=30.0, fed_kg=FED_MASS_KG,
@@ -203,7 +239,14 @@ def main(argv=None):
     try:
         model = load_reduced(a.model)
         rows, fine = horizon(model, a.rotor_speed, a.until, a.fed_mass, a.every)
-        chk = check_against_dem(model, a.check, a.rotor_speed) if a.check else None
+        chk = fed = None
+        if a.check:
+            fed = check_fed_against_dem(model, a.check, a.rotor_speed)
+            try:
+                chk = check_against_dem(model, a.check, a.rotor_speed)
+            except ParameterError:
+                if not fed:            # neither kind of run: say what to run
+                    raise
     except ParameterError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -291,8 +334,32 @@ def main(argv=None):
                  f"{c['independent_within_2sd_or_1pt_times']} of {c['times']}" if fr else "")
               + f"; shaft work on the material from {c['work_from_s']:g} s: "
               f"{c['dem_work_J_end']:.1f} J (DEM) against {c['reduced_work_J_end']:.1f} J (reduced)")
+    if fed:
+        with open(out / "check_fed.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["seed", "feed_rate_kg_s", "time_s", "dem_eta", "reduced_eta"])
+            for f in fed:
+                for i, t in enumerate(f["time_s"]):
+                    w.writerow([f["seed"], f["feed_rate_kg_s"], t, f["dem_eta"][i], f["reduced_eta"][i]])
+        info["check_fed"] = []
+        for f in fed:
+            d = f["reduced_eta"] - f["dem_eta"]
+            k = f["time_s"] >= 0.2            # once there is something to compare
+            row = dict(seed=f["seed"], feed_rate_kg_s=f["feed_rate_kg_s"], until_s=float(f["time_s"][-1]),
+                       fed_kg=f["fed_kg"], max_abs_difference=float(np.abs(d[k]).max()) if k.any() else None,
+                       mean_difference=float(d[k].mean()) if k.any() else None,
+                       eta_dem_end=float(f["dem_eta"][-1]), eta_reduced_end=float(f["reduced_eta"][-1]),
+                       dem_work_J=f["dem_work_J"], reduced_work_J=f["reduced_work_J"])
+            info["check_fed"].append(row)
+            print(f"fed as the FMU feeds it ({row['feed_rate_kg_s']:g} kg/s, seed {row['seed']}, to "
+                  f"{row['until_s']:g} s): breakage rate {100 * row['eta_dem_end']:.1f} % (DEM) against "
+                  f"{100 * row['eta_reduced_end']:.1f} % (reduced), from 0.2 s the reduced model "
+                  f"{100 * row['mean_difference']:+.1f} points on average ({100 * row['max_abs_difference']:.1f} "
+                  f"at most); work on the material {row['dem_work_J']:.1f} J against "
+                  f"{row['reduced_work_J']:.1f} J")
     (out / "horizon.json").write_text(json.dumps(info, indent=1, default=float) + "\n")
-    print(f"outputs: {out}/horizon.csv, horizon.json, horizon.png" + (", check.csv, check.png" if chk else ""))
+    print(f"outputs: {out}/horizon.csv, horizon.json, horizon.png" + (", check.csv, check.png" if chk else "")
+          + (", check_fed.csv" if fed else ""))
     return 0
 
 

@@ -225,22 +225,29 @@ def hold_up_table(bins_by_speed, t_from_s, names, power_from_s=0.0):
 
 
 def run_kinetics(root, rotor_speed_rpm, seed, duration_s, element_radius_m=None, log=None,
-                 progress=False, runs_dir=None):
+                 progress=False, runs_dir=None, feed_rate_kg_s=None):
     """One batch mill in fines mode; returns a record: its kinetics bins, its series (time,
-    eta, energy, chamber mass), the fines classes and progeny. With ``runs_dir`` the record
-    is stored there as JSON and reused (a campaign resumes without redoing runs); the file
-    name holds the inputs and the root model's digest."""
+    eta, energy, chamber mass, fed mass), the fines classes and progeny. With
+    ``feed_rate_kg_s`` the mill is fed as the FMU feeds it (``feed_mode="controlled"``: the
+    batch's 5 segments as the pool, a segment released whenever the rate has credited half
+    of one) instead of the batch; such a run checks the reduced model under a feed
+    (``cosim.studies.mill_horizon --check``), not its calibration. With ``runs_dir`` the
+    record is stored there as JSON and reused (a campaign resumes without redoing runs); the
+    file name holds the inputs and the root model's digest."""
     from model.scenarios.mill import MillSettings, run_mill
     path = None
     if runs_dir is not None:
         dig = root_digest(root)[:12]
         er = "default" if element_radius_m is None else f"{element_radius_m:g}"
-        path = Path(runs_dir) / f"kinetics_{rotor_speed_rpm:g}rpm_seed{int(seed)}_{duration_s:g}s_r{er}_{dig}.json"
+        fd = "" if feed_rate_kg_s is None else f"_feed{feed_rate_kg_s:g}kgs"
+        path = Path(runs_dir) / f"kinetics_{rotor_speed_rpm:g}rpm_seed{int(seed)}_{duration_s:g}s_r{er}{fd}_{dig}.json"
         if path.exists():
             return json.loads(path.read_text())
     kw = dict(rotor_speed_rpm=float(rotor_speed_rpm), seed=int(seed), duration_s=float(duration_s),
               screen_model="fines", progress=progress, output_every_s=0.01,
               snapshot_times_s=[], fragment_times_s=[])
+    if feed_rate_kg_s is not None:
+        kw.update(feed_mode="controlled", feed_rate_kg_s=float(feed_rate_kg_s))
     if element_radius_m is not None:
         kw["element_radius_m"] = float(element_radius_m)
     res = run_mill(root, MillSettings(**kw), log=log)
@@ -258,11 +265,12 @@ def record_from_result(res):
     m = res.mill
     s = m.settings
     return dict(rotor_speed_rpm=float(s.rotor_speed_rpm), seed=int(s.seed), duration_s=float(s.duration_s),
+               feed_rate_kg_s=(float(s.feed_rate_kg_s) if s.feed_mode == "controlled" else None),
                element_radius_m=m.r_el, classes=list(m.fines.classes.names()),
                progeny=m.fines.b.tolist(), fed_mass_kg=float(m.mass_fed[m._fed_elements()].sum()),
                wall_s=res.summary["wall_time_s"], dt_s=m.dt,
                series={k: res.series[k].tolist() for k in ("time_s", "eta", "energy_J", "power_W",
-                                                           "chamber_mass_kg")
+                                                           "chamber_mass_kg", "fed_mass_kg")
                        if k in res.series},
                bins=[{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in b.items()}
                      for b in m.kinetics_bins])

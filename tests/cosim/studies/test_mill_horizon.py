@@ -61,3 +61,47 @@ def test_the_dem_check_finds_no_difference_on_a_record_of_the_model_itself(tmp_p
     assert np.all(chk["dem_retained_mean"] == 0)
     with pytest.raises(Exception, match="no DEM run at 1500"):
         mill_horizon.check_against_dem(model, tmp_path, 1500.0)
+
+
+def test_the_fed_check_finds_no_difference_on_a_fed_record_of_the_model_itself(tmp_path, capsys):
+    """A run fed as the FMU feeds (one segment every 0.2 s), written by the reduced model in
+    the DEM's record format: the fed check (from an empty chamber, the DEM's arrivals) finds
+    no difference, and the batch check leaves the fed run out."""
+    model = load_reduced()
+    K = model.n_classes
+    m_seg, rpm, T = 0.00526, 2840.0, 0.6
+    x = np.zeros(K + 2)
+    bins, times, eta, fed_s = [], [0.0], [0.0], [0.0]
+    fed = 0.0
+    n = int(round(T / KINETICS_BIN_S))
+    for i in range(n):
+        t0 = i * KINETICS_BIN_S
+        if i % 200 == 100:                       # a segment at 0.1, 0.3, 0.5 s
+            x = x.copy()
+            x[0] += m_seg
+            fed += m_seg
+        xm = model.advance(x, 0.5 * KINETICS_BIN_S, rpm)
+        x1 = model.advance(x, KINETICS_BIN_S, rpm)
+        bins.append(dict(t0_s=t0, duration_s=KINETICS_BIN_S, impacts=0, energy_J=float(x1[K + 1] - x[K + 1]),
+                         broken_kg=[0.0] * K, class_kg_s=list(xm[:K] * KINETICS_BIN_S),
+                         passed_kg=float(x1[K] - x[K]), removed_kg=0.0, selection_kg=[0.0] * K))
+        x = x1
+        if (i + 1) % 10 == 0:
+            times.append((i + 1) * KINETICS_BIN_S)
+            eta.append(float(x[K]) / fed if fed > 0 else 0.0)
+            fed_s.append(fed)
+    rec = dict(rotor_speed_rpm=rpm, seed=7, duration_s=T, fed_mass_kg=fed, feed_rate_kg_s=0.0263,
+               bins=bins, series=dict(time_s=times, eta=eta, fed_mass_kg=fed_s),
+               classes=list(model.class_names), progeny=model.progeny.tolist())
+    (tmp_path / "kinetics_fed.json").write_text(json.dumps(rec))
+    out = mill_horizon.check_fed_against_dem(model, tmp_path, rpm)
+    assert len(out) == 1 and out[0]["seed"] == 7
+    k = np.array(out[0]["time_s"]) >= 0.2
+    assert np.max(np.abs(out[0]["reduced_eta"] - out[0]["dem_eta"])[k]) < 0.004
+    assert out[0]["reduced_work_J"] == pytest.approx(out[0]["dem_work_J"], rel=0.005)
+    assert mill_horizon.check_fed_against_dem(model, tmp_path, 1500.0) is None
+    # no batch run here: the CLI still reports the fed check
+    assert mill_horizon.main(["--rotor-speed", "2840", "--until", "5", "--check", str(tmp_path),
+                              "--out", str(tmp_path / "o")]) == 0
+    assert "fed as the FMU feeds it" in capsys.readouterr().out
+    assert (tmp_path / "o" / "check_fed.csv").exists()
