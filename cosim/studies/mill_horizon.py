@@ -197,7 +197,7 @@ def _plot_check(chk, rpm, path):
         x.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
                   label="pooled rates' window" if x is ax else None)
         x.grid(alpha=0.3)
-    lim = 100 * np.maximum(2 * chk["dem_sd"], 0.01)
+    lim = 100 * np.maximum(2 * np.nan_to_num(chk["dem_sd"], nan=0.0), 0.01)  # one seed: 1 point
     bx.fill_between(t, -lim, lim, color="0.85", label="2 seed sd or 1 point")
     bx.plot(t, 100 * (chk["reduced_mean"] - chk["dem_mean"]), "-", color="tab:blue", lw=1.2,
             label="reduced - DEM, all seeds")
@@ -289,7 +289,7 @@ def main(argv=None):
         # where the DEM still resolves its material (unresolved remainder < 2 % of the batch)
         res_ok = chk["dem_retained"].max(axis=0) < 0.02
         t_res = float(chk["time_s"][res_ok][-1]) if res_ok.any() else float(chk["time_s"][0])
-        sdv = chk["dem_sd"]
+        sdv = np.nan_to_num(chk["dem_sd"], nan=0.0)    # one seed: no scatter, the band is 1 point
         within = np.abs(chk["reduced_mean"] - chk["dem_mean"]) <= np.maximum(2 * sdv, 0.01)
         dfl = np.abs(chk["reduced_floor_mean"] - chk["dem_mean"])
         within_fl = dfl <= np.maximum(2 * sdv, 0.01)
@@ -313,7 +313,8 @@ def main(argv=None):
                              less_unresolved_max_abs_difference=float(dfl.max()),
                              less_unresolved_within_2sd_everywhere=bool(within_fl.all()),
                              max_abs_difference=float(diff.max()),
-                             mean_dem_seed_sd=float(np.nanmean(chk["dem_sd"])),
+                             mean_dem_seed_sd=(float(np.nanmean(chk["dem_sd"]))
+                                               if np.isfinite(chk["dem_sd"]).any() else None),
                              eta_dem_end=float(chk["dem_mean"][-1]),
                              eta_reduced_end=float(chk["reduced_mean"][-1]))
         c = info["check"]
