@@ -109,6 +109,15 @@ def _carry_donor_shape(v, measured, donor):
                 v[i, j] = v[i, e]
 
 
+def _donor(measured, speeds, what):
+    """The speed row that measured the most groups; refused where a speed measured none."""
+    bad = [f"{speeds[i]:g}" for i in range(len(speeds)) if not measured[i].any()]
+    if bad:
+        raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no {what}: "
+                             f"run them longer")
+    return int(np.argmax(measured.sum(axis=1)))
+
+
 def hold_up_table(bins_by_speed, t_from_s, names, power_from_s=0.0):
     """The realised rates as functions of the chamber's state, from the kinetics bins of each
     speed's runs (``{speed: [bins of all its seeds]}``).
@@ -178,11 +187,7 @@ def hold_up_table(bins_by_speed, t_from_s, names, power_from_s=0.0):
                 if not np.isfinite(S[i, j, k]) and have.size:
                     S[i, j, k] = S[i, have[np.argmin(np.abs(have - j))], k]
     measured = count >= MIN_BINS_PER_NODE
-    if not measured.any(axis=1).all():
-        bad = [f"{speeds[i]:g}" for i in range(n_sp) if not measured[i].any()]
-        raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no hold-up group "
-                             f"with {MIN_BINS_PER_NODE} bins after {t_from_s:g} s: run them longer")
-    donor = int(np.argmax(measured.sum(axis=1)))
+    donor = _donor(measured, speeds, f"hold-up group with {MIN_BINS_PER_NODE} bins after {t_from_s:g} s")
     _carry_donor_shape(S, measured, donor)
     _carry_donor_shape(D, measured, donor)
     S[~np.isfinite(S)] = 0.0                   # a class that never held mass at this speed
@@ -204,11 +209,7 @@ def hold_up_table(bins_by_speed, t_from_s, names, power_from_s=0.0):
             if len(grp) >= MIN_BINS_PER_NODE:
                 c[i, j] = sum(b["energy_J"] for b in grp) / sum(np.sum(b["class_kg_s"]) for b in grp)
     pmeas = pcount >= MIN_BINS_PER_NODE
-    if not pmeas.any(axis=1).all():
-        bad = [f"{speeds[i]:g}" for i in range(n_sp) if not pmeas[i].any()]
-        raise ParameterError(f"the kinetics runs at {', '.join(bad)} r/min have no coarse-share "
-                             f"group with {MIN_BINS_PER_NODE} bins: run them longer")
-    pdonor = int(np.argmax(pmeas.sum(axis=1)))
+    pdonor = _donor(pmeas, speeds, f"coarse-share group with {MIN_BINS_PER_NODE} bins")
     _carry_donor_shape(c, pmeas, pdonor)
 
     table = HoldUpTable(nodes, S, D, measured, shares, c, pmeas)

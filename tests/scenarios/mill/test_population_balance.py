@@ -21,6 +21,21 @@ def toy(S=(20.0, 8.0, 4.0), D=30.0, c=3.0e4):
                          np.array([0.0, 0.5 * c, c]))
 
 
+def grinding_rhs(m, S, D, c, feed, x):
+    """The batch grinding equation's right-hand side, written out (the reference)."""
+    K = m.n_classes
+    dx = np.zeros(K + 2)
+    for k in range(K - 1):
+        dx[k] -= S[k] * x[k]
+        for j in range(k + 1, K):
+            dx[j] += m.progeny[j, k] * S[k] * x[k]
+    dx[K - 1] -= D * x[K - 1]
+    dx[K] = D * x[K - 1]
+    dx[0] += feed
+    dx[K + 1] = c * x[:K].sum()
+    return dx
+
+
 def test_exact_step_matches_an_ode_integration_and_conserves_mass():
     m = toy()
     K = m.n_classes
@@ -28,16 +43,7 @@ def test_exact_step_matches_an_ode_integration_and_conserves_mass():
     feed = 0.01
 
     def rhs(t, x):
-        dx = np.zeros(K + 2)
-        for k in range(K - 1):
-            dx[k] -= S[k] * x[k]
-            for j in range(k + 1, K):
-                dx[j] += m.progeny[j, k] * S[k] * x[k]
-        dx[K - 1] -= D * x[K - 1]
-        dx[K] = D * x[K - 1]
-        dx[0] += feed
-        dx[K + 1] = c * x[:K].sum()
-        return dx
+        return grinding_rhs(m, S, D, c, feed, x)
 
     x0 = np.zeros(K + 2)
     x0[0] = 0.02
@@ -199,17 +205,7 @@ def test_hold_up_dependent_step_follows_an_ode_integration_and_conserves_mass():
     def rhs(feed):
         def f(t, x):
             M = max(x[:K].sum(), 0.0)
-            S, D, c = m.rates(2600.0, M, x[0] / M if M > 0 else 0.0)
-            dx = np.zeros(K + 2)
-            for k in range(K - 1):
-                dx[k] -= S[k] * x[k]
-                for j in range(k + 1, K):
-                    dx[j] += m.progeny[j, k] * S[k] * x[k]
-            dx[K - 1] -= D * x[K - 1]
-            dx[K] = D * x[K - 1]
-            dx[0] += feed
-            dx[K + 1] = c * x[:K].sum()
-            return dx
+            return grinding_rhs(m, *m.rates(2600.0, M, x[0] / M if M > 0 else 0.0), feed, x)
         return f
 
     for feed, T in ((0.0, 1.5), (0.02, 0.6)):
