@@ -88,6 +88,8 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
         ret.append(np.interp(t, tb, cum / r["fed_mass_kg"], left=0.0))
     ret = np.array(ret)
     sd = dem.std(axis=0, ddof=1) if len(recs) > 1 else np.full(t.size, math.nan)
+    # the check's band: 2 seed sd or 1 point (one seed: no scatter, the band is 1 point)
+    band = np.maximum(2 * np.nan_to_num(sd, nan=0.0), 0.01)
     seeds = [r["seed"] for r in recs]
     cal = set(int(s) for s in model.meta.get("seeds", []))
     fresh = [i for i, s in enumerate(seeds) if int(s) not in cal]
@@ -95,7 +97,7 @@ def check_against_dem(model, runs_dir, rotor_speed_rpm):
                 dem_work_J=np.array(dem_work), reduced_work_J=np.array(red_work),
                 independent=fresh,
                 reduced_floor_mean=red_floor.mean(axis=0), dem_retained=ret,
-                dem_retained_mean=ret.mean(axis=0), dem_mean=dem.mean(axis=0), dem_sd=sd,
+                dem_retained_mean=ret.mean(axis=0), dem_mean=dem.mean(axis=0), dem_sd=sd, band=band,
                 reduced_mean=red.mean(axis=0), seeds=seeds, t_from_s=t_a,
                 calibration_until_s=t_cal)
 
@@ -197,7 +199,7 @@ def _plot_check(chk, rpm, path):
         x.axvspan(chk["t_from_s"], chk["calibration_until_s"], color="tab:orange", alpha=0.15,
                   label="pooled rates' window" if x is ax else None)
         x.grid(alpha=0.3)
-    lim = 100 * np.maximum(2 * np.nan_to_num(chk["dem_sd"], nan=0.0), 0.01)  # one seed: 1 point
+    lim = 100 * chk["band"]
     bx.fill_between(t, -lim, lim, color="0.85", label="2 seed sd or 1 point")
     bx.plot(t, 100 * (chk["reduced_mean"] - chk["dem_mean"]), "-", color="tab:blue", lw=1.2,
             label="reduced - DEM, all seeds")
@@ -289,11 +291,11 @@ def main(argv=None):
         # where the DEM still resolves its material (unresolved remainder < 2 % of the batch)
         res_ok = chk["dem_retained"].max(axis=0) < 0.02
         t_res = float(chk["time_s"][res_ok][-1]) if res_ok.any() else float(chk["time_s"][0])
-        sdv = np.nan_to_num(chk["dem_sd"], nan=0.0)    # one seed: no scatter, the band is 1 point
-        within = np.abs(chk["reduced_mean"] - chk["dem_mean"]) <= np.maximum(2 * sdv, 0.01)
+        sdv = np.nan_to_num(chk["dem_sd"], nan=0.0)
+        lim = chk["band"]
+        within = diff <= lim
         dfl = np.abs(chk["reduced_floor_mean"] - chk["dem_mean"])
-        within_fl = dfl <= np.maximum(2 * sdv, 0.01)
-        lim = np.maximum(2 * sdv, 0.01)
+        within_fl = dfl <= lim
         fr = chk["independent"]
         d_fr = (np.abs(chk["reduced_eta"][fr].mean(axis=0) - chk["dem_eta"][fr].mean(axis=0))
                 if fr else None)

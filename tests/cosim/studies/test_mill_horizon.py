@@ -24,27 +24,38 @@ def test_cli_prints_eta_every_5_s_to_30_s_and_writes_its_files(tmp_path, capsys)
     assert "rotor_speed_rpm" in capsys.readouterr().err
 
 
-def _record_from_the_model(model, rpm, fed, T=0.5, arrive_s=0.05):
-    """A kinetics record as the DEM writes it, made by the reduced model (feed over arrive_s)."""
+def _record_from_the_model(model, rpm, fed, T=0.5, arrive_s=0.05, pulses=None, feed_rate_kg_s=None):
+    """A kinetics record as the DEM writes it, made by the reduced model: the batch ``fed``
+    over arrive_s, or with ``pulses`` ({bin index: kg}) whole segments put into the chamber
+    at those bins (a run fed as the FMU feeds: eta against the mass fed so far)."""
     K = model.n_classes
     x = np.zeros(K + 2)
-    bins, times, eta = [], [0.0], [0.0]
+    bins, times, eta, fed_s = [], [0.0], [0.0], [0.0]
+    so_far = 0.0
     n = int(round(T / KINETICS_BIN_S))
     for i in range(n):
         t0 = i * KINETICS_BIN_S
-        f = fed / arrive_s if t0 < arrive_s - 1e-12 else 0.0
+        f = fed / arrive_s if pulses is None and t0 < arrive_s - 1e-12 else 0.0
+        if pulses and i in pulses:
+            x = x.copy()
+            x[0] += pulses[i]
+            so_far += pulses[i]
         # mid-bin class masses (the bin mean to second order)
         xm = model.advance(x, 0.5 * KINETICS_BIN_S, rpm, f)
         x1 = model.advance(x, KINETICS_BIN_S, rpm, f)
-        bins.append(dict(t0_s=t0, duration_s=KINETICS_BIN_S, impacts=0, energy_J=0.0,
+        bins.append(dict(t0_s=t0, duration_s=KINETICS_BIN_S, impacts=0,
+                         energy_J=float(x1[K + 1] - x[K + 1]),
                          broken_kg=[0.0] * K, class_kg_s=list(xm[:K] * KINETICS_BIN_S),
                          passed_kg=float(x1[K] - x[K]), removed_kg=0.0, selection_kg=[0.0] * K))
         x = x1
         if (i + 1) % 10 == 0:
             times.append((i + 1) * KINETICS_BIN_S)
-            eta.append(float(x[K]) / fed)
+            base = fed if pulses is None else so_far
+            eta.append(float(x[K]) / base if base > 0 else 0.0)
+            fed_s.append(fed if pulses is None else so_far)
     return dict(rotor_speed_rpm=rpm, seed=0, duration_s=T, fed_mass_kg=fed, bins=bins,
-                series=dict(time_s=times, eta=eta), classes=list(model.class_names),
+                feed_rate_kg_s=feed_rate_kg_s,
+                series=dict(time_s=times, eta=eta, fed_mass_kg=fed_s), classes=list(model.class_names),
                 progeny=model.progeny.tolist())
 
 
@@ -68,31 +79,11 @@ def test_the_fed_check_finds_no_difference_on_a_fed_record_of_the_model_itself(t
     the DEM's record format: the fed check (from an empty chamber, the DEM's arrivals) finds
     no difference, and the batch check leaves the fed run out."""
     model = load_reduced()
-    K = model.n_classes
-    m_seg, rpm, T = 0.00526, 2840.0, 0.6
-    x = np.zeros(K + 2)
-    bins, times, eta, fed_s = [], [0.0], [0.0], [0.0]
-    fed = 0.0
-    n = int(round(T / KINETICS_BIN_S))
-    for i in range(n):
-        t0 = i * KINETICS_BIN_S
-        if i % 200 == 100:                       # a segment at 0.1, 0.3, 0.5 s
-            x = x.copy()
-            x[0] += m_seg
-            fed += m_seg
-        xm = model.advance(x, 0.5 * KINETICS_BIN_S, rpm)
-        x1 = model.advance(x, KINETICS_BIN_S, rpm)
-        bins.append(dict(t0_s=t0, duration_s=KINETICS_BIN_S, impacts=0, energy_J=float(x1[K + 1] - x[K + 1]),
-                         broken_kg=[0.0] * K, class_kg_s=list(xm[:K] * KINETICS_BIN_S),
-                         passed_kg=float(x1[K] - x[K]), removed_kg=0.0, selection_kg=[0.0] * K))
-        x = x1
-        if (i + 1) % 10 == 0:
-            times.append((i + 1) * KINETICS_BIN_S)
-            eta.append(float(x[K]) / fed if fed > 0 else 0.0)
-            fed_s.append(fed)
-    rec = dict(rotor_speed_rpm=rpm, seed=7, duration_s=T, fed_mass_kg=fed, feed_rate_kg_s=0.0263,
-               bins=bins, series=dict(time_s=times, eta=eta, fed_mass_kg=fed_s),
-               classes=list(model.class_names), progeny=model.progeny.tolist())
+    m_seg, rpm = 0.00526, 2840.0
+    # a segment at 0.1, 0.3, 0.5 s
+    rec = _record_from_the_model(model, rpm, 3 * m_seg, T=0.6, pulses={100: m_seg, 300: m_seg, 500: m_seg},
+                                 feed_rate_kg_s=0.0263)
+    rec["seed"] = 7
     (tmp_path / "kinetics_fed.json").write_text(json.dumps(rec))
     out = mill_horizon.check_fed_against_dem(model, tmp_path, rpm)
     assert len(out) == 1 and out[0]["seed"] == 7
