@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from model.engine.chunks import N_CHUNKS, SPREAD_BLOCK, spread  # noqa: F401 (re-exported)
 from model.engine.geometry_kernels import rotor_reach, sphere_wall_contacts, to_body
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
@@ -25,42 +26,12 @@ from model.laws.parallel_bond import (SPIN_SERIES_MAX, bond_energy, bond_stresse
 ENERGY_NAMES = ("contact_damping_J", "friction_J", "rolling_friction_J", "local_damping_J",
                 "bond_breakage_J", "wall_work_J", "gravity_work_J", "external_work_J")
 N_ENERGY = len(ENERGY_NAMES)
-N_CHUNKS = 128  # a power of two (see spread)
 MAX_WALL_CONTACTS = 4
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_RUNAWAY = 2
 STATUS_TOO_FAST = 3
-
-
-SPREAD_BLOCK = 8  # chunks a thread takes in a row (see spread)
-
-
-@njit(cache=True, inline="always")
-def spread(it, m):
-    """The chunk that parallel iteration ``it`` of ``m`` works on: runs of SPREAD_BLOCK
-    neighbouring chunks, the runs in bit-reversed order (m / SPREAD_BLOCK a power of two,
-    else the natural order). numba splits a prange into one contiguous block of iterations
-    per thread; reversed runs give every thread chunks from all over the particle (or bond)
-    range, so a thread is not left with the inactive particles of parked or discharged
-    segments, which lie together, while within a run a thread walks memory forwards (one
-    chunk at a time in bit-reversed order cost 1.3x in the gather on one thread). Each
-    chunk keeps its own partial sums, so the results are those of any other order, bit for
-    bit, for every thread count."""
-    x = np.int64(it)  # a prange index can be unsigned: int64 + uint64 would unify to float
-    mm = np.int64(m) // SPREAD_BLOCK
-    if mm < 2 or (mm & (mm - 1)) != 0 or np.int64(m) % SPREAD_BLOCK != 0:
-        return x
-    k = x % SPREAD_BLOCK
-    x = x // SPREAD_BLOCK
-    r = np.int64(0)
-    b = mm >> 1
-    while b > 0:
-        r = (r << 1) | (x & 1)
-        x >>= 1
-        b >>= 1
-    return r * SPREAD_BLOCK + k
 
 
 @njit(cache=True, inline="always")
@@ -214,23 +185,26 @@ def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, 
         vx = vel[i, 0] + a1 - vel[j, 0] - b1
         vy = vel[i, 1] + a2 - vel[j, 1] - b2
         vz = vel[i, 2] + a3 - vel[j, 2] - b3
-        # Energy ledger: this step's force acts half before and half after the end of the
-        # step (two half kicks), so the power it dissipates is force x the end-of-step
-        # velocity, not the half-step one (a first-order error: +3 % of the energy lost in
-        # a default-dt impact). Estimated with last step's force (error O(dt^2)).
-        wei = omega[i, 0] + 0.5 * dt * torque[i, 0] / inertia[i]
-        wej = omega[i, 1] + 0.5 * dt * torque[i, 1] / inertia[i]
-        wek = omega[i, 2] + 0.5 * dt * torque[i, 2] / inertia[i]
-        wfi = omega[j, 0] + 0.5 * dt * torque[j, 0] / inertia[j]
-        wfj = omega[j, 1] + 0.5 * dt * torque[j, 1] / inertia[j]
-        wfk = omega[j, 2] + 0.5 * dt * torque[j, 2] / inertia[j]
-        a1, a2, a3 = _cross(wei, wej, wek, cix, ciy, ciz)
-        b1, b2, b3 = _cross(wfi, wfj, wfk, cjx, cjy, cjz)
-        hi = 0.5 * dt / mass[i]
-        hj = 0.5 * dt / mass[j]
-        ex = vel[i, 0] + hi * force[i, 0] + a1 - vel[j, 0] - hj * force[j, 0] - b1
-        ey = vel[i, 1] + hi * force[i, 1] + a2 - vel[j, 1] - hj * force[j, 1] - b2
-        ez = vel[i, 2] + hi * force[i, 2] + a3 - vel[j, 2] - hj * force[j, 2] - b3
+        # Energy ledger (with track): this step's force acts half before and half after the
+        # end of the step (two half kicks), so the power it dissipates is force x the
+        # end-of-step velocity, not the half-step one (a first-order error: +3 % of the
+        # energy lost in a default-dt impact). Estimated with last step's force (error
+        # O(dt^2)). Without track none of it is computed (the forces do not use it).
+        wei = wej = wek = wfi = wfj = wfk = ex = ey = ez = 0.0
+        if track:
+            wei = omega[i, 0] + 0.5 * dt * torque[i, 0] / inertia[i]
+            wej = omega[i, 1] + 0.5 * dt * torque[i, 1] / inertia[i]
+            wek = omega[i, 2] + 0.5 * dt * torque[i, 2] / inertia[i]
+            wfi = omega[j, 0] + 0.5 * dt * torque[j, 0] / inertia[j]
+            wfj = omega[j, 1] + 0.5 * dt * torque[j, 1] / inertia[j]
+            wfk = omega[j, 2] + 0.5 * dt * torque[j, 2] / inertia[j]
+            a1, a2, a3 = _cross(wei, wej, wek, cix, ciy, ciz)
+            b1, b2, b3 = _cross(wfi, wfj, wfk, cjx, cjy, cjz)
+            hi = 0.5 * dt / mass[i]
+            hj = 0.5 * dt / mass[j]
+            ex = vel[i, 0] + hi * force[i, 0] + a1 - vel[j, 0] - hj * force[j, 0] - b1
+            ey = vel[i, 1] + hi * force[i, 1] + a2 - vel[j, 1] - hj * force[j, 1] - b2
+            ez = vel[i, 2] + hi * force[i, 2] + a3 - vel[j, 2] - hj * force[j, 2] - b3
         mi = mat[i]
         mj = mat[j]
         Rstar = ri * rj / rs
@@ -238,7 +212,8 @@ def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, 
         fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
             delta, nx, ny, nz, vx, vy, vz, ex, ey, ez,
             pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
-            Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt)
+            Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt,
+            track)
         pair_hist[p, 0] = hx
         pair_hist[p, 1] = hy
         pair_hist[p, 2] = hz
@@ -385,9 +360,10 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
       3. the rare spins of 0.01 rad or more: library cos and sin (scalar pass),
       4. increments, carrying, stresses, force and torques, and a flag for the bonds
          that break now,
-      5. write back: vectorised (strided stores) when the block's bonds are intact and
-         consecutive ids (all of them while no bond is broken), a few
-         arrays a loop (more strided arrays in one loop need more run-time checks than
+      5. write back: the bonds' state vectorised (strided stores) when the block's bonds
+         are intact and consecutive ids (all of them while no bond is broken), their
+         forces (rows = positions in the list) whenever the block's bonds are intact; a
+         few arrays a loop (more strided arrays in one loop need more run-time checks than
          LLVM's vectoriser makes); scattered stores otherwise,
       6. breakage of the flagged bonds (scalar pass).
     Loops 1, 2, 4 and 5 are straight-line code (selects for branches), which LLVM
@@ -594,10 +570,10 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 q[_TJX, k] = tjx
                 q[_TJY, k] = tjy
                 q[_TJZ, k] = tjz
-            # 5. write back
+            # 5. write back: the bonds' state, then their forces
             if m == m_all and idx[m - 1] - bid0 == m - 1:
                 # every listed bond of the block intact, consecutive ids: column k is bond
-                # bid0 + k and row b0 + k, vectorised
+                # bid0 + k, vectorised
                 for k in range(m):
                     b = np.uint64(bid0 + k)
                     bond_fn[b] = q[_FN, k]
@@ -615,6 +591,21 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     nrm[b3] = q[_NX, k]
                     nrm[b3 + _U1] = q[_NY, k]
                     nrm[b3 + _U2] = q[_NZ, k]
+            else:
+                # scattered (scalar): ids with gaps (bonds broken before the list was made)
+                for k in range(m):
+                    b = idx[k]
+                    bond_fn[b] = q[_FN, k]
+                    bond_mn[b] = q[_MN, k]
+                    bond_sigma[b] = q[_SIGMA, k]
+                    bond_tau[b] = q[_TAU, k]
+                    for r in range(3):
+                        fs[3 * b + r] = q[_FSX + r, k]
+                        mb[3 * b + r] = q[_MBX + r, k]
+                        nrm[3 * b + r] = q[_NX + r, k]
+            if m == m_all:
+                # every listed bond of the block intact: column k is row b0 + k, vectorised
+                # (whatever the ids: the rows are positions in live)
                 for k in range(m):
                     p3 = np.uint64(b0 + k) * _U3
                     bf[p3] = q[_BFX, k]
@@ -627,18 +618,9 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     btj[p3 + _U1] = q[_TJY, k]
                     btj[p3 + _U2] = q[_TJZ, k]
             else:
-                # scattered (scalar)
                 for k in range(m):
-                    b = idx[k]
                     p = at[k]
-                    bond_fn[b] = q[_FN, k]
-                    bond_mn[b] = q[_MN, k]
-                    bond_sigma[b] = q[_SIGMA, k]
-                    bond_tau[b] = q[_TAU, k]
                     for r in range(3):
-                        fs[3 * b + r] = q[_FSX + r, k]
-                        mb[3 * b + r] = q[_MBX + r, k]
-                        nrm[3 * b + r] = q[_NX + r, k]
                         bf[3 * p + r] = q[_BFX + r, k]
                         bti[3 * p + r] = q[_TIX + r, k]
                         btj[3 * p + r] = q[_TJX + r, k]
@@ -986,17 +968,20 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                             if vn > 0.0:
                                 _log_impact(ev_n, ev_int, ev_f, c, ev_cap, step_no, i, -1 - w,
                                             vn, 0.5 * vn * vn)
-                    e1, e2, e3 = _cross(wex, wey, wez, cix, ciy, ciz)
-                    ex = vel[i, 0] + hv * force[i, 0] + e1 - uwx
-                    ey = vel[i, 1] + hv * force[i, 1] + e2 - uwy
-                    ez = vel[i, 2] + hv * force[i, 2] + e3 - uwz
+                    ex = ey = ez = 0.0
+                    if track:
+                        e1, e2, e3 = _cross(wex, wey, wez, cix, ciy, ciz)
+                        ex = vel[i, 0] + hv * force[i, 0] + e1 - uwx
+                        ey = vel[i, 1] + hv * force[i, 1] + e2 - uwy
+                        ez = vel[i, 2] + hv * force[i, 2] + e3 - uwz
                     if s == 0:
                         h0, h1, h2 = wall_hist[i, w, 0], wall_hist[i, w, 1], wall_hist[i, w, 2]
                     else:
                         h0, h1, h2 = 0.0, 0.0, 0.0
                     fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
                         delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, h0, h1, h2, Estar_t[mi, mw],
-                        Gstar_t[mi, mw], ri, mass[i], cdamp_t[mi, mw], mu_t[mi, mw], dt)
+                        Gstar_t[mi, mw], ri, mass[i], cdamp_t[mi, mw], mu_t[mi, mw], dt,
+                        track)
                     if s == 0:
                         wall_hist[i, w, 0] = hx
                         wall_hist[i, w, 1] = hy
@@ -1272,11 +1257,13 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
             pair_start, pair_j, pair_i = new_start, new_j, new_i
             rev_start, rev_pair = build_reverse(n, pair_j)
             npair = pair_j.shape[0]
-            pf = np.zeros((npair, 3))
-            pti = np.zeros((npair, 3))
-            ptj = np.zeros((npair, 3))
-            pe = np.zeros((npair, 3))
-            ponset = np.zeros(npair if rec else 0)
+            # not zeroed: pair_forces writes every row before the gather reads it (pe only
+            # read, and written, with track)
+            pf = np.empty((npair, 3))
+            pti = np.empty((npair, 3))
+            ptj = np.empty((npair, 3))
+            pe = np.empty((npair, 3))
+            ponset = np.empty(npair if rec else 0)
             x_ref[:, :] = pos
             rebuilds += 1
             wall_reach(pos, radius, active, skin if cull_walls else -1.0, wall_type, wall_origin,
@@ -1286,10 +1273,10 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
                 live, bond_start, bond_rev_start, bond_rev = live_bonds(n, bond_i, bond_j,
                                                                         bond_intact)
                 nl = live.shape[0]
-                bf = np.zeros((nl, 3))
-                bti = np.zeros((nl, 3))
-                btj = np.zeros((nl, 3))
-                be = np.zeros(nl)
+                bf = np.empty((nl, 3))  # every row written by bond_forces (see pf above)
+                bti = np.empty((nl, 3))
+                btj = np.empty((nl, 3))
+                be = np.empty(nl)
         walls_static(wall_type, wall_origin, wall_R, wall_ref, static)
         # health check every check_every steps and at the end of every call: a chunk
         # shorter than check_every (or its tail) was never checked, so a blown-up state

@@ -358,10 +358,17 @@ def solid_cylinder_y_contact(x, y, z, rc, hw, r):
     return r + cap, 0.0, sg, 0.0, x, sg * hw, z
 
 
+def rotor_reach_of(p):
+    """(radius from the shaft, half width) within which a rotor wall (param p[:12]) has
+    surface: what ``Simulation.add_rotor`` stores in p[12], p[13]."""
+    return max(p[0], math.sqrt(p[5] * p[5] + p[7] * p[7])), max(p[1], p[6])
+
+
 @njit(cache=True, inline="always")
 def rotor_reach(p):
-    """(radius from the shaft, half width) within which a rotor wall (param p) has surface."""
-    return max(p[0], math.sqrt(p[5] * p[5] + p[7] * p[7])), max(p[1], p[6])
+    """(radius from the shaft, half width) within which a rotor wall (param p) has surface
+    (stored, ``rotor_reach_of``: no square root per particle)."""
+    return p[12], p[13]
 
 
 @njit(cache=True, inline="always")
@@ -371,16 +378,19 @@ def rotor_contacts(px, py, pz, r, R, o, p, buf):
     axis at the angle p[3] + 2 pi k / p[2] from body x towards body z, from radius p[4] to
     p[5], |y| <= p[6], tangential half thickness p[7]; p[8], p[9]: cos and sin of p[3],
     p[10], p[11]: of 2 pi / p[2] (the hammers' frames by rotation, no trigonometry per
-    particle). Each solid contacts on its own (as the parts of a merged mesh do),
+    particle); p[12], p[13]: its reach (``rotor_reach``). Each solid contacts on its own (as the parts of a merged mesh do),
     near-parallel normals merged. Returns the count."""
     bx, by, bz = to_body(R, o, px, py, pz)
     rr, hh = rotor_reach(p)
     if abs(by) >= hh + r or bx * bx + bz * bz >= (rr + r) * (rr + r):
         return 0
     m = 0
-    delta, ux, uy, uz, qx, qy, qz = solid_cylinder_y_contact(bx, by, bz, p[0], p[1], r)
-    if delta > 0.0:
-        m = _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz)
+    # the hub only within its radius + r and half width + r (a margin of 1e-9 keeps every
+    # centre the exact test could find in contact)
+    if abs(by) < (p[1] + r) * (1.0 + 1e-9) and bx * bx + bz * bz < (p[0] + r) * (p[0] + r) * (1.0 + 1e-9):
+        delta, ux, uy, uz, qx, qy, qz = solid_cylinder_y_contact(bx, by, bz, p[0], p[1], r)
+        if delta > 0.0:
+            m = _add_contact(buf, m, R, o, delta, ux, uy, uz, qx, qy, qz)
     nh = int(p[2])
     c, s = p[8], p[9]
     for k in range(nh):

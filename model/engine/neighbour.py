@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from model.engine.chunks import N_CHUNKS, spread
+
 MAX_CELLS = 4_000_000
 
 
@@ -131,42 +133,50 @@ def build_pairs(pos, radius, active, skin):
 
     One scan stores up to SCAN_WIDTH partners of each particle in a scratch row; the few
     particles with more are scanned again into their place in the list. Each particle's
-    partners are sorted by j, so the list does not depend on the scan order."""
+    partners are sorted by j, so the list does not depend on the scan order. Both scans
+    take the particles by the chunks of ``model.engine.chunks`` in ``spread`` order, as the
+    other kernels do: a plain split of the particle range in halves gives one thread most
+    of the work where the dense bonded clusters and the sparse fragments lie apart in it
+    (the mill's segments are numbered in feed order)."""
     n = pos.shape[0]
     lo, cell, dims = _grid_geometry(pos, radius, active, skin)
     cell_of, cell_start, order = _bin_particles(pos, active, lo, cell, dims)
     counts = np.zeros(n + 1, dtype=np.int64)
     scratch = np.empty((n, SCAN_WIDTH), dtype=np.int32)
-    for i in prange(n):
-        if _usable(pos, active, i):
-            counts[i + 1] = _scan_neighbours(i, pos, radius, skin, lo, cell, dims,
-                                             cell_start, order, scratch[i], True)
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
+        for i in range(c * n // N_CHUNKS, (c + 1) * n // N_CHUNKS):
+            if _usable(pos, active, i):
+                counts[i + 1] = _scan_neighbours(i, pos, radius, skin, lo, cell, dims,
+                                                 cell_start, order, scratch[i], True)
     for i in range(n):
         counts[i + 1] += counts[i]
     npair = counts[n]
     pair_j = np.empty(npair, dtype=np.int32)
     pair_i = np.empty(npair, dtype=np.int32)
-    for i in prange(n):
-        a = counts[i]
-        b = counts[i + 1]
-        if b > a:
-            seg = pair_j[a:b]
-            if b - a <= SCAN_WIDTH:
-                for u in range(b - a):
-                    seg[u] = scratch[i, u]
-            else:
-                _scan_neighbours(i, pos, radius, skin, lo, cell, dims, cell_start, order, seg,
-                                 True)
-            # insertion sort: segments are short
-            for u in range(1, b - a):
-                v = seg[u]
-                w = u - 1
-                while w >= 0 and seg[w] > v:
-                    seg[w + 1] = seg[w]
-                    w -= 1
-                seg[w + 1] = v
-            for u in range(a, b):
-                pair_i[u] = i
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
+        for i in range(c * n // N_CHUNKS, (c + 1) * n // N_CHUNKS):
+            a = counts[i]
+            b = counts[i + 1]
+            if b > a:
+                seg = pair_j[a:b]
+                if b - a <= SCAN_WIDTH:
+                    for u in range(b - a):
+                        seg[u] = scratch[i, u]
+                else:
+                    _scan_neighbours(i, pos, radius, skin, lo, cell, dims, cell_start, order,
+                                     seg, True)
+                # insertion sort: segments are short
+                for u in range(1, b - a):
+                    v = seg[u]
+                    w = u - 1
+                    while w >= 0 and seg[w] > v:
+                        seg[w + 1] = seg[w]
+                        w -= 1
+                    seg[w + 1] = v
+                for u in range(a, b):
+                    pair_i[u] = i
     return counts, pair_j, pair_i
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 from model.engine import core
-from model.engine.geometry_kernels import bin_triangles
+from model.engine.geometry_kernels import bin_triangles, rotor_reach_of
 from model.engine.neighbour import build_pairs, build_reverse
 from model.engine.timestep import BOND_FRACTION, stable_time_step
 from model.validation import ParameterError, check_range, positive, non_negative
@@ -29,8 +29,8 @@ CHECKPOINT_VERSION = 1
 # below this many active particles one thread is faster (parallel start-up costs more than
 # the work); the hammer mill at 1,114 elements runs 1.78x faster on 2 threads than on 1
 PARALLEL_MIN_PARTICLES = 1000
-WALL_PARAMS = 12  # per wall: plane normal | cylinder radius, half length, inside, opening |
-#                   rotor hub, hammers and their angles' cos, sin
+WALL_PARAMS = 14  # per wall: plane normal | cylinder radius, half length, inside, opening |
+#                   rotor hub, hammers and their angles' cos, sin, its reach
 
 
 class SimulationUnstable(RuntimeError):
@@ -466,14 +466,14 @@ class Simulation:
         if mesh is not None:
             v = np.asarray(mesh.vertices, float) - np.asarray(origin, float)
             vis = (v @ R, np.asarray(mesh.faces, np.int64))
-        return self._add_wall(name, "rotor", 3, material, origin, R,
-                              (hub_radius_m, 0.5 * hub_width_m, float(hammer_count),
-                               float(first_hammer_rad), hammer_inner_radius_m,
-                               hammer_outer_radius_m, 0.5 * hammer_width_m,
-                               0.5 * hammer_thickness_m, math.cos(first_hammer_rad),
-                               math.sin(first_hammer_rad),
-                               math.cos(2 * math.pi / max(1, hammer_count)),
-                               math.sin(2 * math.pi / max(1, hammer_count))), mesh=vis)
+        p = (float(hub_radius_m), 0.5 * hub_width_m, float(hammer_count),
+             float(first_hammer_rad), float(hammer_inner_radius_m),
+             float(hammer_outer_radius_m), 0.5 * hammer_width_m, 0.5 * hammer_thickness_m,
+             math.cos(first_hammer_rad), math.sin(first_hammer_rad),
+             math.cos(2 * math.pi / max(1, hammer_count)),
+             math.sin(2 * math.pi / max(1, hammer_count)))
+        return self._add_wall(name, "rotor", 3, material, origin, R, p + rotor_reach_of(p),
+                              mesh=vis)
 
     def wall(self, name):
         for w in self.walls:
@@ -999,6 +999,9 @@ class Simulation:
             setattr(sim, k, np.array(z[k]))
         if sim.wall_param.shape[1] < WALL_PARAMS:  # written before cylinder openings, rotors
             sim.wall_param = np.pad(sim.wall_param, ((0, 0), (0, WALL_PARAMS - sim.wall_param.shape[1])))
+            for k, w in enumerate(meta["walls"]):  # or before the rotors stored their reach
+                if w["kind"] == "rotor":
+                    sim.wall_param[k, 12:14] = rotor_reach_of(sim.wall_param[k])
         sim.walls = []
         for k, w in enumerate(meta["walls"]):
             mesh = (np.array(z[f"mesh_{k}_vertices"]), np.array(z[f"mesh_{k}_faces"])) \

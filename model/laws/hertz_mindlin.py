@@ -108,7 +108,7 @@ def damping_coefficient(e, mode="exact"):
 
 @njit(cache=True, inline="always")
 def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, hx, hy, hz,
-                  Estar, Gstar, Rstar, mstar, cdamp, mu, dt):
+                  Estar, Gstar, Rstar, mstar, cdamp, mu, dt, track=True):
     """One contact step. Returns (fn, ftx, fty, ftz, hx, hy, hz, e_damp, e_fric).
 
     v: relative contact velocity at the half step (drives the law); e: the same at the end
@@ -119,6 +119,8 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, hx, hy, hz,
     h: updated tangential displacement (history); e_damp: energy dissipated in this step
     by the normal and tangential dashpots (J); e_fric: the rest of the tangential energy
     balance, -F_t.v_t dt - d(1/2 S_t h^2): slip, and what S_t(delta) changes at fixed h (J).
+    With ``track`` False the energies are not computed (returned as 0; e is not read): the
+    forces and h are the same, bit for bit.
     """
     sq = math.sqrt(Rstar * delta)
     Sn = 2.0 * Estar * sq
@@ -132,19 +134,22 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, hx, hy, hz,
         # -f_el: it dissipates the elastic energy released in this step, which does no work
         # on the particles (it was counted as zero)
         fn = 0.0
-    en = ex * nx + ey * ny + ez * nz
-    e_damp = -(fn - f_el) * en * dt
-    tex = ex - en * nx
-    tey = ey - en * ny
-    tez = ez - en * nz
+    e_damp = 0.0
+    tex = tey = tez = u_old = 0.0
+    if track:
+        en = ex * nx + ey * ny + ez * nz
+        e_damp = -(fn - f_el) * en * dt
+        tex = ex - en * nx
+        tey = ey - en * ny
+        tez = ez - en * nz
+        # elastic energy of the tangential spring at the end of the last step, 1/2 S_t h^2
+        # with S_t at last step's overlap (the drift changed it by -vn dt)
+        delta_old = delta + vn * dt
+        u_old = 4.0 * Gstar * math.sqrt(Rstar * delta_old) * (hx * hx + hy * hy + hz * hz) \
+            if delta_old > 0.0 else 0.0
     tvx = vx - vn * nx
     tvy = vy - vn * ny
     tvz = vz - vn * nz
-    # elastic energy of the tangential spring at the end of the last step, 1/2 S_t h^2 with
-    # S_t at last step's overlap (the drift changed it by -vn dt)
-    delta_old = delta + vn * dt
-    u_old = 4.0 * Gstar * math.sqrt(Rstar * delta_old) * (hx * hx + hy * hy + hz * hz) \
-        if delta_old > 0.0 else 0.0
     # rotate the stored tangential displacement onto the current tangent plane
     hn = hx * nx + hy * ny + hz * nz
     old = math.sqrt(hx * hx + hy * hy + hz * hz)
@@ -186,17 +191,20 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, ex, ey, ez, hx, hy, hz,
             ftx *= s2
             fty *= s2
             ftz *= s2
-        e_dash = -((ftx - fsx) * tex + (fty - fsy) * tey + (ftz - fsz) * tez) * dt
+        if track:
+            e_dash = -((ftx - fsx) * tex + (fty - fsy) * tey + (ftz - fsz) * tez) * dt
     # Tangential energy balance of the step: the relative motion did the work -F_t.v_t dt
     # on the contact, the spring's energy changed from u_old to 1/2 S_t h^2; the rest is
     # dissipated: by the dashpot (e_dash) and, counted as friction, by slip. The friction
     # share also takes the energy that S_t(delta) gains or loses at fixed h as the overlap
     # changes (the no-slip law is not a potential), e.g. a spring still loaded when the
     # contact opens; counting slip alone as mu F_n (slip length) misses it.
-    u_new = 0.5 * St * (hx * hx + hy * hy + hz * hz)
-    e_t = -(ftx * tex + fty * tey + ftz * tez) * dt - (u_new - u_old)
-    e_damp += e_dash
-    e_fric = e_t - e_dash
+    e_fric = 0.0
+    if track:
+        u_new = 0.5 * St * (hx * hx + hy * hy + hz * hz)
+        e_t = -(ftx * tex + fty * tey + ftz * tez) * dt - (u_new - u_old)
+        e_damp += e_dash
+        e_fric = e_t - e_dash
     return fn, ftx, fty, ftz, hx, hy, hz, e_damp, e_fric
 
 

@@ -188,3 +188,23 @@ def test_bad_rotor_arguments_are_refused_by_name(name, value):
     sim = Simulation(make_materials())
     with pytest.raises(ParameterError, match=name):
         sim.add_rotor("rotor", material="steel", **{**SOLIDS, name: value})
+
+
+def test_the_rotor_stores_its_reach_and_a_checkpoint_without_it_gets_it_back(tmp_path):
+    """The reach the culling and the contact search use (stored, no square root per
+    particle) is the formula's; a checkpoint written before the reach was stored (12
+    parameters per wall) is given it on loading."""
+    from model.engine.geometry_kernels import rotor_reach_of
+    a = drum(True)
+    w = a.wall("rotor").index
+    assert tuple(a.wall_param[w, 12:14]) == rotor_reach_of(a.wall_param[w])
+    p = tmp_path / "rotor.npz"
+    a.save_checkpoint(p)
+    z = dict(np.load(p, allow_pickle=False))
+    z["wall_param"] = z["wall_param"][:, :12]
+    np.savez(tmp_path / "old.npz", **z)
+    back = Simulation.load_checkpoint(tmp_path / "old.npz")
+    assert np.array_equal(back.wall_param, a.wall_param)
+    a.run(300)
+    back.run(300)
+    same(a, back)

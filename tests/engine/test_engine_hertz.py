@@ -123,3 +123,24 @@ def test_restitution_coefficient(case, e, v0):
     e_sim = abs(vrel(sim)) / v0
     print(f"{case} v0={v0}: e = {e_sim:.4f} vs {e} ({e_sim / e - 1:+.2%})")
     assert e_sim == pytest.approx(e, rel=TOL)
+
+
+def test_the_law_without_energy_tracking_gives_the_same_forces_bit_for_bit():
+    """hertz_mindlin(track=False) skips the energy ledger's arithmetic (the engine passes
+    its track_energy): forces and tangential history are those of track=True, bit for bit,
+    over sticking and sliding contacts, and the energies are 0."""
+    from model.laws.hertz_mindlin import hertz_mindlin
+    rng = np.random.default_rng(3)
+    slid = 0
+    for _ in range(400):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        args = (rng.uniform(1e-7, 1e-4), *n, *rng.normal(scale=3.0, size=3),
+                *rng.normal(scale=3.0, size=3), *rng.normal(scale=2e-5, size=3),
+                1e8, 4e7, 1e-3, 1e-5, rng.uniform(0.0, 1.5), rng.uniform(0.1, 0.9), 1e-6)
+        full = hertz_mindlin(*args)
+        lean = hertz_mindlin(*args, False)
+        assert full[:7] == lean[:7]
+        assert lean[7:] == (0.0, 0.0) and full[7] != 0.0
+        slid += math.hypot(*full[1:4]) >= 0.999999 * args[-2] * full[0] > 0.0
+    assert 20 < slid < 380   # both sticking and sliding contacts were tried
