@@ -924,10 +924,14 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
                                          grid_cell, grid_dims, grid_off, cell_start,
                                          cell_tris, buf)
                 if m == 0:
-                    wall_hist[i, w, 0] = 0.0
-                    wall_hist[i, w, 1] = 0.0
-                    wall_hist[i, w, 2] = 0.0
-                    wall_hist[i, w, 3] = 0.0
+                    # its history cleared, written only where it is not already zero (a
+                    # store dirties the line: ~1,000 particle-wall pairs within reach a step)
+                    if (wall_hist[i, w, 3] != 0.0 or wall_hist[i, w, 0] != 0.0
+                            or wall_hist[i, w, 1] != 0.0 or wall_hist[i, w, 2] != 0.0):
+                        wall_hist[i, w, 0] = 0.0
+                        wall_hist[i, w, 1] = 0.0
+                        wall_hist[i, w, 2] = 0.0
+                        wall_hist[i, w, 3] = 0.0
                     continue
                 touching = wall_hist[i, w, 3] != 0.0
                 mw = wall_mat[w]
@@ -1139,6 +1143,9 @@ def in_capture_band(px, py, pz, r, zone):
     dz = pz - zone[2]
     u = dx * zone[3] + dy * zone[4] + dz * zone[5]
     v = dx * zone[6] + dy * zone[7] + dz * zone[8]
+    inner = zone[9] - (1.0 + zone[12]) * r  # the band's inner radius for this sphere
+    if inner > 0.0 and u * u + v * v < inner * inner * (1.0 - 1e-9):
+        return False  # well inside the band (the test below, without its square root)
     if zone[9] - math.sqrt(u * u + v * v) - r > zone[12] * r:
         return False
     ax = zone[4] * zone[8] - zone[5] * zone[7]
