@@ -1,11 +1,12 @@
 """What the time-step margin buys, and rotational inertia scaling (the mill's faster step).
 
 * The bond modes of two bonded spheres (see test_engine_bond_vibration) at larger shares of
-  Verlet's limit (``bond_fraction`` 0.15 = the default, 0.3, 0.5): velocity Verlet stays
-  exact to its own discrete dispersion, w_num = (2/dt) asin(w dt / 2), so the error against
-  the continuous frequency is that dispersion - the accuracy the margin buys, measured on the
-  fastest (axial) mode: +0.48 % at 0.15, +2.0 % at 0.3, +6.3 % at 0.5 (w dt = 0.34, 0.68,
-  1.13: the criterion's one-sphere estimate is sqrt(2) below a free pair's mode).
+  Verlet's limit (``bond_fraction`` 0.15 = the default, 0.3, 0.375 = the mill's default,
+  0.5): velocity Verlet stays exact to its own discrete dispersion, w_num = (2/dt) asin(w dt
+  / 2), so the error against the continuous frequency is that dispersion - the accuracy the
+  margin buys, measured on the fastest (axial) mode: +0.48 % at 0.15, +2.0 % at 0.3, +3.3 %
+  at 0.375, +6.3 % at 0.5 (w dt = 0.34, 0.68, 0.85, 1.13: the criterion's one-sphere
+  estimate is sqrt(2) below a free pair's mode).
 * Scaling the moments of inertia by beta slows the rotational modes (twist, bending) by
   exactly sqrt(beta) and leaves the axial mode alone; the stable time step of the rotational
   modes grows by sqrt(beta).
@@ -62,7 +63,7 @@ def frequency(sim, mode, periods=20):
     return zero_crossing_frequency(t, x), w
 
 
-@pytest.mark.parametrize("fraction", [0.15, 0.3, 0.5])
+@pytest.mark.parametrize("fraction", [0.15, 0.3, 0.375, 0.5])
 def test_larger_time_step_shares_follow_verlet_dispersion(fraction):
     for mode in ("axial", "twist", "bending"):
         sim = pair(fraction)
