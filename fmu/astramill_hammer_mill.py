@@ -25,8 +25,9 @@ Inside an importer
 
 Co-simulation semantics
 - Any communication step size: the DEM sub-steps with its own stable time step and stops at
-  the DEM step nearest to the requested time (at most dt/2, about 0.25 us, off; the target
-  is absolute, so the offset never accumulates; ``dem_time_s`` shows the DEM's clock).
+  the DEM step nearest to the requested time (at most dt/2 off, about 0.57 us at the default
+  share; the target is absolute, so the offset never accumulates; ``dem_time_s`` shows the
+  DEM's clock; the DEM's dt is logged at exitInitializationMode).
   Means over a step (power, torque, powder flow) are over the DEM time actually run. A step
   shorter than half a DEM step runs nothing and keeps the previous outputs.
 - Inputs are sampled at the start of each doStep and held over it: a rotor speed change is
@@ -135,9 +136,10 @@ PARAMETERS = [
     ("segment_pool", "Integer", "", 1, 200, 10,
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
-    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.3,
-     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.3: "
-     "within the seed scatter of 0.15 at half the steps, README 'Mill speed')"),
+    ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.375,
+     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.375: "
+     "within the seed scatter of 0.15 and 0.3 at 2.5x fewer steps than 0.15, README 'Mill "
+     "speed')"),
     ("screen_model", "String", "", None, None, "fines",
      "what passes the screen: 'fines' (default: only material finer than the aperture, by "
      "the sub-grid fines law of model/parameters/fines_law.json; breakage_rate is the mass "

@@ -67,19 +67,23 @@ FORMER_MILL = dict(time_step_fraction=0.15, rotational_inertia_scale=1.0,  # bef
 
 
 def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rotor=True,
-               screen_model="fragments"):
+               screen_model="fragments", time_step_fraction=None):
     """Hammer mill at the default resolution (model.scenarios.mill): the study's batch
     of 5 segments at 2840 r/min, fed from t = 0 down the feed chute one at a time. Warm-up
     (one thread) until t = warmup_s, when every segment is in (the last at ~0.08 s), then ``window_s`` of simulated time timed
-    with ``threads`` threads. real_time_factor = wall seconds per simulated second."""
+    with ``threads`` threads. real_time_factor = wall seconds per simulated second.
+    ``time_step_fraction``: the mill's time-step share (None: its default), to measure a
+    share side by side with the default in one run."""
     import warnings
     from model.scenarios.mill import HammerMill, MillSettings
+    extra = dict(FORMER_MILL if former else {})
+    if time_step_fraction is not None:
+        extra["time_step_fraction"] = float(time_step_fraction)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         mill = HammerMill(None, MillSettings(duration_s=warmup_s + window_s, threads=1,
                                              analytic_rotor=analytic_rotor,
-                                             screen_model=screen_model,
-                                             **(FORMER_MILL if former else {})))
+                                             screen_model=screen_model, **extra))
     sim = mill.sim
     if former:
         sim.cull_walls = False
@@ -138,7 +142,7 @@ def _mill_reduced_case():
                 eta_at_30_s=round(row["eta"], 4), classes=model.n_classes)
 
 
-def bench_case(case, threads, steps=2000, warmup=200):
+def bench_case(case, threads, steps=2000, warmup=200, time_step_fraction=None):
     import numba
     numba.set_num_threads(threads)
     if case == "mill_reduced":
@@ -146,7 +150,8 @@ def bench_case(case, threads, steps=2000, warmup=200):
     if case in ("mill", "mill_former", "mill_mesh_rotor", "mill_fines"):
         return _mill_case(threads, former=case == "mill_former",
                           analytic_rotor=case in ("mill", "mill_fines"),  # former: its mesh
-                          screen_model="fines" if case == "mill_fines" else "fragments")
+                          screen_model="fines" if case == "mill_fines" else "fragments",
+                          time_step_fraction=time_step_fraction)
     if case == "compression_test":
         from model.parameters import load_root_model
         from model.scenarios.uniaxial_compression import run_compression_test, CompressionSettings
@@ -176,12 +181,16 @@ def main(argv=None):
                                        "mill_fines,mill_former,mill_reduced")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--time-step-fraction", type=float, default=None,
+                    help="the mill cases' time-step share of the bonds' Verlet limit (default: "
+                         "the mill's own; mill_former keeps its 0.15 unless given)")
     a = ap.parse_args(argv)
     for case in a.cases.split(","):
         ths = ([2] if case == "compression_test" else [1] if case == "mill_reduced" else
                [int(t) for t in a.threads.split(",")])
         for th in ths:
-            print(json.dumps(bench_case(case, th, a.steps)), flush=True)
+            print(json.dumps(bench_case(case, th, a.steps, time_step_fraction=a.time_step_fraction)),
+                  flush=True)
     return 0
 
 

@@ -1,6 +1,7 @@
 """The FMU in fmpy, each run in a fresh process: simulate_fmu with an input table, the
 outputs' physical direction, and two instances in one process."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -38,8 +39,13 @@ def test_simulate_fmu_with_an_input_table(fmu_path, tmp_path):
     assert fed[0] == 0.0 and fed[-1] > 0
     assert np.all(fed[t >= 0.004] == fed[-1])  # the feed stopped at 3 ms: no more mass
     assert out["fed_segments"][-1] == 1
+    # the DEM's clock: within half of the DEM's step (the FMU logs it when ready), no drift
+    ready = [m for m in out["log"] if "hammer mill ready" in m]
+    assert len(ready) == 1, out["log"][:5]
+    dt = float(re.search(r"dt = ([0-9.eE+-]+) s", ready[0]).group(1))
+    assert 1e-7 < dt < 1e-5
     dem = np.array(out["dem_time_s"])
-    assert np.all(np.abs(dem - t) < 5e-7)  # the DEM's clock: within half a step, no drift
+    assert np.all(np.abs(dem - t) <= 0.5 * dt * (1 + 1e-3))  # dt is logged to 4 digits
     assert np.all(np.diff(out["energy_J"]) >= -1e-9)
     assert out["breakage_rate"][-1] > 0 and out["intact_bond_fraction"][-1] < 1
     assert out["stage"][-1] >= 2

@@ -50,4 +50,12 @@ def test_libcosim_agrees_with_fmpy(fmu_path, tmp_path, config):
         if k in ("time_s", "status", "wall_s"):
             continue
         np.testing.assert_allclose(c[k], f[k][1:], rtol=1e-12, atol=1e-15, err_msg=k)
-    assert f["energy_J"][-1] > 0 and f["breakage_rate"][-1] > 0
+    # what was compared is a run that did something: the rotor worked and the material broke
+    # (the DEM's 24 ms: the segment reaches the hammers at ~15 ms, so the first fines may not
+    # have passed the screen yet; the reduced fidelity's 30 s grind the batch through it)
+    assert f["energy_J"][-1] > 0
+    if config == "dem":
+        assert f["intact_bond_fraction"][-1] < 0.9 and f["breakage_rate_fragments"][-1] > 0
+        assert f["stage"][-1] >= 2
+    else:
+        assert f["breakage_rate"][-1] > 0.5

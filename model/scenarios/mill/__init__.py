@@ -87,13 +87,15 @@ scatter by 6 % / 23 % / 67 % (1 sigma of F_R). r' = 2 mm (3.5 elements across) i
 coarse: one of its 4 packings jams and carries almost no load.
 
 Time step. The coarse bonds set it (Hertz impacts at twice the tip speed allow ~5x more):
-``time_step_fraction`` (default 0.3; the engine's own default, used by the compression test,
-is 0.15) of the bonds' Verlet limit 2/omega, and optionally rotational inertia scaling
+``time_step_fraction`` (default 0.375; the engine's own default, used by the compression
+test, is 0.15) of the bonds' Verlet limit 2/omega, and optionally rotational inertia scaling
 (``rotational_inertia_scale``: a factor >= 1 or "auto", so rotation limits the step no more
-than translation; default 1 = none). 0.3 gives dt 9.1e-7 s instead of 4.5e-7 s at r' =
-1.5 mm and keeps the breakage rate and power within their seed scatter (README, "Mill
-speed": 8 seeds at 1500 r/min, 4 at 2840 and 3500); its cost is Verlet's dispersion, +2.0 %
-on the fastest bond mode (tests/engine/test_engine_time_step_options.py). The inertia
+than translation; default 1 = none). 0.375 gives dt 1.14e-6 s instead of 4.5e-7 s at r' =
+1.5 mm and keeps the breakage rate and power within their seed scatter of 0.3 (README,
+"Mill speed", session 22: 4 seeds at 1500 r/min, 8 at 2840 and 3500; 0.3 was checked
+against 0.15 the same way), 0.45 moved the power at 2840 r/min by 2.9 standard errors; the
+cost is Verlet's dispersion on the fastest bond mode, +3.3 % at 0.375 (+2.0 % at 0.3;
+tests/engine/test_engine_time_step_options.py). The inertia
 scaling moves the results beyond their scatter (eta at 0.2 s 0.670 -> 0.800 at 2840 r/min,
 power 1129 -> 1010 W), so it is not the default.
 

@@ -77,8 +77,9 @@ class MillSettings:
     stage_III_largest_fraction: float = 0.1
     seed: int = 0
     dt_s: float = None
-    time_step_fraction: float = 0.3      # share of the bonds' Verlet limit 2/omega in dt (README,
-                                         # "Mill speed": within the seed scatter of 0.15, 2x fewer steps)
+    time_step_fraction: float = 0.375    # share of the bonds' Verlet limit 2/omega in dt (README,
+                                         # "Mill speed": within the seed scatter of 0.15 and of
+                                         # 0.3, 2.5x fewer steps than 0.15)
     rotational_inertia_scale: object = 1.0  # >= 1, or "auto": rotation's limit = translation's
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
     threads: int = None                  # None: the engine's choice (1 below 1000 particles)

@@ -62,18 +62,63 @@ def test_elements_below_the_floor_hand_their_material_on(run, run_removing):
     assert m.fines_removed > 10                      # the floor is reached in this run
     merged = sum(b.get("merged_kg", 0.0) for b in m.kinetics_bins)
     assert merged > 0.01 * fed
-    assert led["retained_kg"].sum() == 0.0           # every donor found room
     assert total == pytest.approx(fed, rel=1e-12)
     act = m.sim.active.astype(bool)
     assert np.all(m.sim.mass[act] <= m.mass_fed[act] * (1 + 1e-12))
     r = run_removing.mill
     led_r, fed_r, total_r = _ledger_balance(r)
     assert r.fines_removed > 10 and led_r["retained_kg"].sum() > 0.01 * fed_r
+    # merging strands only what found no room at the time (the rule itself: the next test)
+    assert led["retained_kg"].sum() < led_r["retained_kg"].sum()
     assert sum(b.get("merged_kg", 0.0) for b in r.kinetics_bins) == 0.0
     assert total_r == pytest.approx(fed_r, rel=1e-12)
     with pytest.raises(ParameterError, match="fines_floor_action"):
         from model.scenarios.mill import HammerMill
         HammerMill(None, MillSettings(screen_model="fines", fines_floor_action="drop"))
+
+
+def test_a_donor_fills_the_nearest_room_and_keeps_only_what_finds_none(run):
+    """The merge rule on the run's hold-up: a donor's material goes to the nearest elements
+    with room, each filled up to its fed mass, with the donor's class fractions and momentum;
+    while the hold-up has room nothing is kept, and what exceeds all of it is returned
+    (retained). The run's state is restored afterwards."""
+    m = run.mill
+    sim = m.sim
+    saved = {k: getattr(sim, k).copy() for k in ("mass", "vel", "inertia")}
+    frac = m.fines_frac.copy()
+    try:
+        cand = np.flatnonzero(sim.active.astype(bool) & m._fed_elements())
+        cand = cand[m._entered_chamber(cand)]
+        room = m.mass_fed[cand] - sim.mass[cand]
+        has = room > 1e-15 * m.mass_fed[cand]
+        assert has.sum() >= 3                            # the run left room in the hold-up
+        donor = int(np.flatnonzero(~sim.active.astype(bool) & m._fed_elements())[0])
+        v = np.array([[3.0, -2.0, 1.0]])
+        # half the hold-up's room: all of it placed, nearest first
+        half = 0.5 * room[has].sum()
+        left = m._merge_into_neighbours(np.array([donor]), np.array([half]), v)
+        assert left[0] == 0.0
+        gained = sim.mass[cand] - saved["mass"][cand]
+        assert gained.sum() == pytest.approx(half, rel=1e-12)
+        assert np.all(sim.mass[cand] <= m.mass_fed[cand] * (1 + 1e-12))
+        d = ((sim.pos[cand] - sim.pos[donor]) ** 2).sum(axis=1)
+        full = has & (gained >= room * (1 - 1e-9))
+        got = gained > 0
+        assert full.any() and (has & ~got).any()
+        assert d[full].max() <= d[has & ~got].min()      # nearer receivers filled first
+        r = int(cand[np.argmax(gained)])
+        w = gained.max() / sim.mass[r]
+        np.testing.assert_allclose(sim.vel[r], (1 - w) * saved["vel"][r] + w * v[0], rtol=1e-12)
+        np.testing.assert_allclose(m.fines_frac[r], (1 - w) * frac[r] + w * frac[donor], rtol=1e-12)
+        # more than all the room that is left: every element full, the excess returned
+        rest = room[has].sum() - half
+        left = m._merge_into_neighbours(np.array([donor]), np.array([rest + 1e-6]), v)
+        assert left[0] == pytest.approx(1e-6, rel=1e-6)
+        np.testing.assert_allclose(sim.mass[cand], m.mass_fed[cand], rtol=1e-12)
+    finally:
+        for k, a in saved.items():
+            getattr(sim, k)[:] = a
+        m.fines_frac[:] = frac
 
 
 def test_fines_pass_the_screen_and_eta_is_the_passed_share_of_the_batch(run):

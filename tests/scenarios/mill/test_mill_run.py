@@ -100,8 +100,10 @@ def test_power_is_torque_times_speed_and_energy_matches_ledger(run):
 
 def test_the_shaft_energy_split_accounts_for_the_work(run):
     """With the energy ledger on, the summary says where the work went: every sink >= 0, the
-    dissipation dominant in a mill, and what left with the material is the small remainder
-    (not a negative one: the engine's balance holds)."""
+    dissipation dominant in a mill, and what left with the material is the small remainder.
+    That remainder also holds the ledger's integration error (impacts at the tips' speed last
+    a few steps): measured -0.2 % to -1.3 % of the work over 0.02 s, before material leaves, at
+    time-step shares 0.15, 0.3 and 0.375 (seed 0), so it may be negative by up to 2 %."""
     res, out = run
     sp = res.summary["shaft_energy_split"]
     W = sp["work_on_material_J"]
@@ -111,7 +113,7 @@ def test_the_shaft_energy_split_accounts_for_the_work(run):
         assert sp[k] >= 0.0, k
     assert sp["contact_damping_J"] > 0 and sp["friction_J"] > 0 and sp["bond_breakage_J"] > 0
     assert sp["local_damping_J"] == 0.0          # the mill runs without local damping
-    assert -1e-6 * W < sp["left_with_material_J"] < 0.1 * W
+    assert -0.02 * W < sp["left_with_material_J"] < 0.1 * W
     assert sum(sp["shares"].values()) == pytest.approx(1.0, rel=1e-12)
     assert "shaft_energy_split" in (out / "summary.json").read_text()
 
