@@ -137,9 +137,9 @@ PARAMETERS = [
      "root segments available to the feed (the most the run can feed; the feed stops when "
      "they are used up, logged)"),
     ("time_step_fraction", "Real", "1", 0.01, 0.5, 0.375,
-     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.375: "
-     "within the seed scatter of 0.15 and 0.3 at 2.5x fewer steps than 0.15, README 'Mill "
-     "speed')"),
+     "DEM time step as a share of the bonds' Verlet stability limit 2/omega (default 0.375, "
+     "2.5x fewer steps than 0.15; against 0.15 over 0.2 s: breakage rate within 0.3 standard "
+     "errors, power within 4 %, +3.6 % at 3500 r/min; README 'speed, eighth round')"),
     ("screen_model", "String", "", None, None, "fines",
      "what passes the screen: 'fines' (default: only material finer than the aperture, by "
      "the sub-grid fines law of model/parameters/fines_law.json; breakage_rate is the mass "

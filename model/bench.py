@@ -11,7 +11,9 @@ Cases
 - compression_test: one full virtual compression test at the paper's resolution (wall time).
 - mill: the hammer mill at its default resolution with the fragment screen model (issue 15's
   definition, unchanged since: fragments of one element pass whole); prints the real-time
-  factor and the step's profile (microseconds per kernel, ``model.engine.profile``).
+  factor, the step's profile (microseconds per kernel, ``model.engine.profile``) and the
+  machine's state measured just before the window (``machine_state``: fork/join and
+  cross-core read costs on 2 threads, which move this VM's 2-thread figure ~2x).
 - mill_fines: the same with the mill's default screen model since session 18, the sub-grid
   fines (impacts logged, the screen's visits marked in the engine, fines passed at each
   engine call's end), measured in the same run for the side-by-side comparison.
@@ -33,6 +35,7 @@ import sys
 import time
 
 import numpy as np
+from numba import njit, prange
 
 
 def _bonded_cylinder(bonded=True):
@@ -90,6 +93,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
     mill.advance(warmup_s)
     sim.threads = threads
     mill.advance(warmup_s + 2 * mill.dt)  # settle the thread pool
+    machine = machine_state()  # the cores' state just before the window (see machine_state)
     s0, r0, t_sim0 = sim.step, sim.rebuilds, sim.time_s
     e0, c0 = getattr(sim, "engine_wall_s", 0.0), getattr(sim, "engine_calls", 0)
     n_act = []
@@ -108,7 +112,9 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
     step_us = 1e6 * wall / steps
     print(format_profile(prof) + f"\n    {'mill step in all':<20s} {step_us:8.1f}  (in run_steps "
           f"{inside_us:.1f}, outside it: feed, screen, snapshots, Python {step_us - inside_us:.1f}; "
-          f"{calls} engine calls)", file=sys.stderr, flush=True)
+          f"{calls} engine calls)\n    {'machine (2 threads)':<20s} fork/join "
+          f"{machine['fork_join_us']} us, cross-core read {machine['cross_core_us_per_96kB']} us "
+          f"per 96 kB (see machine_state)", file=sys.stderr, flush=True)
     case = "mill_former" if former else ("mill" if analytic_rotor else "mill_mesh_rotor")
     if screen_model == "fines":
         case = "mill_fines"
@@ -123,7 +129,7 @@ def _mill_case(threads, warmup_s=0.1, window_s=0.003, former=False, analytic_rot
                 time_step_fraction=sim.bond_fraction, rotational_inertia_scale=round(mill.inertia_scale, 4),
                 profile_us_per_step={k: round(1e6 * v, 2) for k, v in prof.items()
                                      if k.endswith("_s") or k in KERNELS},
-                load_average_1min=round(os.getloadavg()[0], 2))
+                load_average_1min=round(os.getloadavg()[0], 2), **machine)
 
 
 def _mill_reduced_case():
@@ -140,6 +146,83 @@ def _mill_reduced_case():
     return dict(case="mill_reduced", particles=0, bonds=0, threads=1, steps=300,
                 simulated_s=30.0, wall_s=round(wall, 4), real_time_factor=wall / 30.0,
                 eta_at_30_s=round(row["eta"], 4), classes=model.n_classes)
+
+
+@njit(cache=True, parallel=True)
+def _empty_region(x):
+    for i in prange(x.shape[0]):
+        x[i] += 1.0
+
+
+@njit(cache=True)
+def _empty_regions(x, k):
+    for _ in range(k):
+        _empty_region(x)
+
+
+@njit(cache=True, parallel=True)
+def _write_halves(a, v):
+    n = a.shape[0]
+    for t in prange(2):
+        for i in range(t * n // 2, (t + 1) * n // 2):
+            a[i] = v + i
+
+
+@njit(cache=True, parallel=True)
+def _read_halves(a, out, cross):
+    n = a.shape[0]
+    for t in prange(2):
+        u = 1 - t if cross else t
+        s = 0.0
+        for i in range(u * n // 2, (u + 1) * n // 2):
+            s += a[i]
+        out[t] = s
+
+
+@njit(cache=True)
+def _write_then_read(a, out, cross, k):
+    for r in range(k):
+        _write_halves(a, float(r))
+        _read_halves(a, out, cross)
+
+
+def machine_state(reps=3):
+    """What two cores of this machine cost each other, measured just before a timed run, so
+    that a 2-thread figure can be read with the machine's state beside it:
+    fork_join_us, one empty parallel region (128 iterations) on 2 threads, best of ``reps``
+    x 2,000; cross_core_us_per_96kB, the extra time two threads take to read 48 kB each that
+    the other one has just written, against what each wrote itself (best of ``reps`` x 500).
+    None where numba has fewer than 2 threads.
+
+    This project's 2-vCPU VM alternates, minutes at a time, between two states that the code
+    cannot choose: fork/join 1.1-1.4 us, where the mill case runs at a real-time factor of
+    121-129 on 2 threads, and 2.3-2.7 us, where it runs at 268-287, slower than on one thread
+    (190-208 in both); the issue's code (25207ca) slows down with it, 482-531 -> 846-877
+    (session 24, paired windows, README "speed, eighth round")."""
+    import numba
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        return dict(fork_join_us=None, cross_core_us_per_96kB=None)
+    prev = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        x = np.zeros(128)
+        _empty_regions(x, 10)
+        fj = min(_timed(lambda: _empty_regions(x, 2000)) for _ in range(reps)) / 2000
+        a = np.zeros(12_000)
+        out = np.zeros(2)
+        _write_then_read(a, out, False, 10)
+        _write_then_read(a, out, True, 10)
+        same = min(_timed(lambda: _write_then_read(a, out, False, 500)) for _ in range(reps)) / 500
+        cross = min(_timed(lambda: _write_then_read(a, out, True, 500)) for _ in range(reps)) / 500
+    finally:
+        numba.set_num_threads(prev)
+    return dict(fork_join_us=round(1e6 * fj, 2), cross_core_us_per_96kB=round(1e6 * (cross - same), 1))
+
+
+def _timed(f):
+    t = time.perf_counter()
+    f()
+    return time.perf_counter() - t
 
 
 def bench_case(case, threads, steps=2000, warmup=200, time_step_fraction=None):

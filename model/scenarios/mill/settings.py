@@ -77,9 +77,10 @@ class MillSettings:
     stage_III_largest_fraction: float = 0.1
     seed: int = 0
     dt_s: float = None
-    time_step_fraction: float = 0.375    # share of the bonds' Verlet limit 2/omega in dt (README,
-                                         # "Mill speed": within the seed scatter of 0.15 and of
-                                         # 0.3, 2.5x fewer steps than 0.15)
+    time_step_fraction: float = 0.375    # share of the bonds' Verlet limit 2/omega in dt, 2.5x
+                                         # fewer steps than 0.15 (README, "speed, eighth round":
+                                         # against 0.15, 8 seeds, eta within 0.3 standard errors,
+                                         # power +3.6 % at 3500 r/min, one seed sd, 2.2 SE)
     rotational_inertia_scale: object = 1.0  # >= 1, or "auto": rotation's limit = translation's
     skin_ratio: float = 0.6              # neighbour-list skin / element radius (fast fragments)
     threads: int = None                  # None: the engine's choice (1 below 1000 particles)
