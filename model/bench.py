@@ -195,10 +195,11 @@ def machine_state(reps=3):
     None where numba has fewer than 2 threads.
 
     This project's 2-vCPU VM alternates, minutes at a time, between two states that the code
-    cannot choose: fork/join 1.1-1.4 us, where the mill case runs at a real-time factor of
-    121-129 on 2 threads, and 2.3-2.7 us, where it runs at 268-287, slower than on one thread
+    cannot choose: fork/join 1.1-1.4 us, where the mill case ran at a real-time factor of
+    121-129 on 2 threads, and 2.3-2.7 us, where it ran at 268-287, slower than on one thread
     (190-208 in both); the issue's code (25207ca) slows down with it, 482-531 -> 846-877
-    (session 24, paired windows, README "speed, eighth round")."""
+    (session 24, paired windows, before that session's affinity change, which gave 120-122 and
+    222-232; README "speed, eighth round")."""
     import numba
     if numba.config.NUMBA_NUM_THREADS < 2:
         return dict(fork_join_us=None, cross_core_us_per_96kB=None)

@@ -2,12 +2,19 @@
 which the threads take them (``spread``). A kernel that loops ``for it in prange(N_CHUNKS)``
 over ``spread(it, N_CHUNKS)`` gives each thread the same particles in every kernel of a
 step, and each chunk keeps its own partial sums, so results do not depend on the thread
-count."""
+count. The pair and bond kernels take their pairs and bonds by the same chunks (``run_chunks``
+for the bonds' blocks), so a thread computes the contacts of the particles that it gathers
+and drifts itself: a cache line that the other core wrote costs a transfer between the cores
+(~7 us per 96 kB on this 2-vCPU VM, 35 us in its "far" state; before, ~40 % of
+the mill's pairs and bonds were computed on one thread and gathered on the other, now 12 % and
+7 %, README "speed, eighth round")."""
 import numpy as np
 from numba import njit
 
 N_CHUNKS = 128  # a power of two (see spread)
-SPREAD_BLOCK = 8  # chunks a thread takes in a row (see spread)
+SPREAD_BLOCK = 16  # chunks a thread takes in a row (see spread; 8 left the mill's bonds
+                  # 449 / 641 between 2 threads once taken by chunks, 16 gives 519 / 571)
+N_RUNS = N_CHUNKS // SPREAD_BLOCK  # runs of SPREAD_BLOCK chunks (see run_chunks)
 
 
 @njit(cache=True, inline="always")
@@ -34,3 +41,12 @@ def spread(it, m):
         x >>= 1
         b >>= 1
     return r * SPREAD_BLOCK + k
+
+
+@njit(cache=True, inline="always")
+def run_chunks(u):
+    """The first chunk of run ``u`` of N_RUNS: iteration u of ``prange(N_RUNS)`` takes the
+    SPREAD_BLOCK chunks that iterations u * SPREAD_BLOCK ... of ``prange(N_CHUNKS)`` take
+    (through ``spread``), so with a thread count that divides N_RUNS a kernel over runs
+    gives each thread the particles that it has in the kernels over chunks."""
+    return spread(np.int64(u) * SPREAD_BLOCK, N_CHUNKS)

@@ -16,7 +16,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from model.engine.chunks import N_CHUNKS, SPREAD_BLOCK, spread  # noqa: F401 (re-exported)
+from model.engine.chunks import (N_CHUNKS, N_RUNS, SPREAD_BLOCK,  # noqa: F401 (re-exported)
+                                 run_chunks, spread)
 from model.engine.geometry_kernels import rotor_reach, sphere_wall_contacts, to_body
 from model.engine.neighbour import build_pairs, build_reverse, transfer_history
 from model.laws.hertz_mindlin import hertz_mindlin, rolling_torque
@@ -145,106 +146,114 @@ def move_walls(dt, wall_origin, wall_R, wall_vel, wall_omega):
 
 @njit(cache=True, parallel=True)
 def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
-                pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
+                pair_start, pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                 Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track, rec, ponset):
     """Pair contact forces. pair_hist[p, 3] is 1 while pair p touches: a contact that
     starts this step with the surfaces approaching is an impact, and with ``rec`` its
-    approach speed (m/s) goes into ponset[p] (0 otherwise) for gather_kick's impact log."""
-    npair = pair_i.shape[0]
-    for p in prange(npair):
-        i = pair_i[p]
-        j = pair_j[p]
-        dx = pos[i, 0] - pos[j, 0]
-        dy = pos[i, 1] - pos[j, 1]
-        dz = pos[i, 2] - pos[j, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        ri = radius[i]
-        rj = radius[j]
-        rs = ri + rj
-        if active[j] == 0 or active[i] == 0 or d2 >= rs * rs or d2 == 0.0:
-            for k in range(3):
-                pf[p, k] = 0.0
-                pti[p, k] = 0.0
-                ptj[p, k] = 0.0
-                pair_hist[p, k] = 0.0
-                pe[p, k] = 0.0
-            pair_hist[p, 3] = 0.0
+    approach speed (m/s) goes into ponset[p] (0 otherwise) for gather_kick's impact log.
+
+    The pairs are taken by the particle chunks of the gather (chunk c: the pairs of its
+    particles i, pair_start[a] .. pair_start[b]), so a thread computes the pairs of the
+    particles that it gathers and drifts itself (see ``model.engine.chunks``)."""
+    n = pair_start.shape[0] - 1
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
+        # unsigned: no negative-index wraparound select on every row access
+        for p in range(np.uint64(pair_start[c * n // N_CHUNKS]),
+                       np.uint64(pair_start[(c + 1) * n // N_CHUNKS])):
+            i = pair_i[p]
+            j = pair_j[p]
+            dx = pos[i, 0] - pos[j, 0]
+            dy = pos[i, 1] - pos[j, 1]
+            dz = pos[i, 2] - pos[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            ri = radius[i]
+            rj = radius[j]
+            rs = ri + rj
+            if active[j] == 0 or active[i] == 0 or d2 >= rs * rs or d2 == 0.0:
+                for k in range(3):
+                    pf[p, k] = 0.0
+                    pti[p, k] = 0.0
+                    ptj[p, k] = 0.0
+                    pair_hist[p, k] = 0.0
+                    pe[p, k] = 0.0
+                pair_hist[p, 3] = 0.0
+                if rec:
+                    ponset[p] = 0.0
+                continue
+            d = math.sqrt(d2)
+            nx, ny, nz = dx / d, dy / d, dz / d
+            delta = rs - d
+            li = ri - 0.5 * delta
+            lj = rj - 0.5 * delta
+            # lever arms: contact point minus centres
+            cix, ciy, ciz = -nx * li, -ny * li, -nz * li
+            cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
+            a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
+            b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], cjx, cjy, cjz)
+            vx = vel[i, 0] + a1 - vel[j, 0] - b1
+            vy = vel[i, 1] + a2 - vel[j, 1] - b2
+            vz = vel[i, 2] + a3 - vel[j, 2] - b3
+            # Energy ledger (with track): this step's force acts half before and half after the
+            # end of the step (two half kicks), so the power it dissipates is force x the
+            # end-of-step velocity, not the half-step one (a first-order error: +3 % of the
+            # energy lost in a default-dt impact). Estimated with last step's force (error
+            # O(dt^2)). Without track none of it is computed (the forces do not use it).
+            wei = wej = wek = wfi = wfj = wfk = ex = ey = ez = 0.0
+            if track:
+                wei = omega[i, 0] + 0.5 * dt * torque[i, 0] / inertia[i]
+                wej = omega[i, 1] + 0.5 * dt * torque[i, 1] / inertia[i]
+                wek = omega[i, 2] + 0.5 * dt * torque[i, 2] / inertia[i]
+                wfi = omega[j, 0] + 0.5 * dt * torque[j, 0] / inertia[j]
+                wfj = omega[j, 1] + 0.5 * dt * torque[j, 1] / inertia[j]
+                wfk = omega[j, 2] + 0.5 * dt * torque[j, 2] / inertia[j]
+                a1, a2, a3 = _cross(wei, wej, wek, cix, ciy, ciz)
+                b1, b2, b3 = _cross(wfi, wfj, wfk, cjx, cjy, cjz)
+                hi = 0.5 * dt / mass[i]
+                hj = 0.5 * dt / mass[j]
+                ex = vel[i, 0] + hi * force[i, 0] + a1 - vel[j, 0] - hj * force[j, 0] - b1
+                ey = vel[i, 1] + hi * force[i, 1] + a2 - vel[j, 1] - hj * force[j, 1] - b2
+                ez = vel[i, 2] + hi * force[i, 2] + a3 - vel[j, 2] - hj * force[j, 2] - b3
+            mi = mat[i]
+            mj = mat[j]
+            Rstar = ri * rj / rs
+            mstar = mass[i] * mass[j] / (mass[i] + mass[j])
+            fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
+                delta, nx, ny, nz, vx, vy, vz, ex, ey, ez,
+                pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
+                Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt,
+                track)
+            pair_hist[p, 0] = hx
+            pair_hist[p, 1] = hy
+            pair_hist[p, 2] = hz
             if rec:
-                ponset[p] = 0.0
-            continue
-        d = math.sqrt(d2)
-        nx, ny, nz = dx / d, dy / d, dz / d
-        delta = rs - d
-        li = ri - 0.5 * delta
-        lj = rj - 0.5 * delta
-        # lever arms: contact point minus centres
-        cix, ciy, ciz = -nx * li, -ny * li, -nz * li
-        cjx, cjy, cjz = nx * lj, ny * lj, nz * lj
-        a1, a2, a3 = _cross(omega[i, 0], omega[i, 1], omega[i, 2], cix, ciy, ciz)
-        b1, b2, b3 = _cross(omega[j, 0], omega[j, 1], omega[j, 2], cjx, cjy, cjz)
-        vx = vel[i, 0] + a1 - vel[j, 0] - b1
-        vy = vel[i, 1] + a2 - vel[j, 1] - b2
-        vz = vel[i, 2] + a3 - vel[j, 2] - b3
-        # Energy ledger (with track): this step's force acts half before and half after the
-        # end of the step (two half kicks), so the power it dissipates is force x the
-        # end-of-step velocity, not the half-step one (a first-order error: +3 % of the
-        # energy lost in a default-dt impact). Estimated with last step's force (error
-        # O(dt^2)). Without track none of it is computed (the forces do not use it).
-        wei = wej = wek = wfi = wfj = wfk = ex = ey = ez = 0.0
-        if track:
-            wei = omega[i, 0] + 0.5 * dt * torque[i, 0] / inertia[i]
-            wej = omega[i, 1] + 0.5 * dt * torque[i, 1] / inertia[i]
-            wek = omega[i, 2] + 0.5 * dt * torque[i, 2] / inertia[i]
-            wfi = omega[j, 0] + 0.5 * dt * torque[j, 0] / inertia[j]
-            wfj = omega[j, 1] + 0.5 * dt * torque[j, 1] / inertia[j]
-            wfk = omega[j, 2] + 0.5 * dt * torque[j, 2] / inertia[j]
-            a1, a2, a3 = _cross(wei, wej, wek, cix, ciy, ciz)
-            b1, b2, b3 = _cross(wfi, wfj, wfk, cjx, cjy, cjz)
-            hi = 0.5 * dt / mass[i]
-            hj = 0.5 * dt / mass[j]
-            ex = vel[i, 0] + hi * force[i, 0] + a1 - vel[j, 0] - hj * force[j, 0] - b1
-            ey = vel[i, 1] + hi * force[i, 1] + a2 - vel[j, 1] - hj * force[j, 1] - b2
-            ez = vel[i, 2] + hi * force[i, 2] + a3 - vel[j, 2] - hj * force[j, 2] - b3
-        mi = mat[i]
-        mj = mat[j]
-        Rstar = ri * rj / rs
-        mstar = mass[i] * mass[j] / (mass[i] + mass[j])
-        fn, ftx, fty, ftz, hx, hy, hz, e_d, e_f = hertz_mindlin(
-            delta, nx, ny, nz, vx, vy, vz, ex, ey, ez,
-            pair_hist[p, 0], pair_hist[p, 1], pair_hist[p, 2],
-            Estar_t[mi, mj], Gstar_t[mi, mj], Rstar, mstar, cdamp_t[mi, mj], mu_t[mi, mj], dt,
-            track)
-        pair_hist[p, 0] = hx
-        pair_hist[p, 1] = hy
-        pair_hist[p, 2] = hz
-        if rec:
-            vn = -(vx * nx + vy * ny + vz * nz)  # n points from j to i: approach > 0
-            ponset[p] = vn if (pair_hist[p, 3] == 0.0 and vn > 0.0) else 0.0
-        pair_hist[p, 3] = 1.0
-        pf[p, 0] = fn * nx + ftx
-        pf[p, 1] = fn * ny + fty
-        pf[p, 2] = fn * nz + ftz
-        t1, t2, t3 = _cross(cix, ciy, ciz, ftx, fty, ftz)
-        s1, s2, s3 = _cross(cjx, cjy, cjz, -ftx, -fty, -ftz)
-        wx = omega[i, 0] - omega[j, 0]
-        wy = omega[i, 1] - omega[j, 1]
-        wz = omega[i, 2] - omega[j, 2]
-        wmag = math.sqrt(wx * wx + wy * wy + wz * wz)
-        # the torque is mu_r F_n r_i on i and (r_j / r_i) times it on j
-        cap = wmag / (dt * (1.0 / inertia[i] + rj / (ri * inertia[j]))) if dt > 0.0 else 1e300
-        rx, ry, rz = rolling_torque(fn, mur_t[mi, mj], ri, wx, wy, wz, cap)
-        sj = rj / ri
-        pti[p, 0] = t1 + rx
-        pti[p, 1] = t2 + ry
-        pti[p, 2] = t3 + rz
-        ptj[p, 0] = s1 - sj * rx
-        ptj[p, 1] = s2 - sj * ry
-        ptj[p, 2] = s3 - sj * rz
-        if track:
-            e_r = -(rx * wei + ry * wej + rz * wek - sj * (rx * wfi + ry * wfj + rz * wfk)) * dt
-            pe[p, 0] = e_d
-            pe[p, 1] = e_f
-            pe[p, 2] = e_r
+                vn = -(vx * nx + vy * ny + vz * nz)  # n points from j to i: approach > 0
+                ponset[p] = vn if (pair_hist[p, 3] == 0.0 and vn > 0.0) else 0.0
+            pair_hist[p, 3] = 1.0
+            pf[p, 0] = fn * nx + ftx
+            pf[p, 1] = fn * ny + fty
+            pf[p, 2] = fn * nz + ftz
+            t1, t2, t3 = _cross(cix, ciy, ciz, ftx, fty, ftz)
+            s1, s2, s3 = _cross(cjx, cjy, cjz, -ftx, -fty, -ftz)
+            wx = omega[i, 0] - omega[j, 0]
+            wy = omega[i, 1] - omega[j, 1]
+            wz = omega[i, 2] - omega[j, 2]
+            wmag = math.sqrt(wx * wx + wy * wy + wz * wz)
+            # the torque is mu_r F_n r_i on i and (r_j / r_i) times it on j
+            cap = wmag / (dt * (1.0 / inertia[i] + rj / (ri * inertia[j]))) if dt > 0.0 else 1e300
+            rx, ry, rz = rolling_torque(fn, mur_t[mi, mj], ri, wx, wy, wz, cap)
+            sj = rj / ri
+            pti[p, 0] = t1 + rx
+            pti[p, 1] = t2 + ry
+            pti[p, 2] = t3 + rz
+            ptj[p, 0] = s1 - sj * rx
+            ptj[p, 1] = s2 - sj * ry
+            ptj[p, 2] = s3 - sj * rz
+            if track:
+                e_r = -(rx * wei + ry * wej + rz * wek - sj * (rx * wfi + ry * wfj + rz * wfk)) * dt
+                pe[p, 0] = e_d
+                pe[p, 1] = e_f
+                pe[p, 2] = e_r
 
 
 # Bond arithmetic may be contracted into fused multiply-adds and divide by reciprocals
@@ -252,10 +261,9 @@ def pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, 
 # the result does not depend on the thread count.
 BOND_FASTMATH = {"contract", "arcp", "nsz"}
 
-# Bonds are processed in blocks of BOND_BLOCK bonds, prange over the blocks: the blocks
-# depend only on the bond count, and every bond writes only its own slots.
+# Bonds are processed in blocks of BOND_BLOCK bonds, prange over the runs of particle
+# chunks (each run: the blocks of its particles' bonds); every bond writes only its own slots.
 BOND_BLOCK = 64
-BOND_GROUPS = 32  # blocks are split into at most this many groups (prange items)
 # Rows of a block's scratch array (one column per bond of the block). Read: relative
 # position and velocity, spins, radii (-> lever arms), the bond's stored state and
 # parameters (suffix 0: state at the start of the step). Geometry: stretch, normal n, mid
@@ -277,8 +285,9 @@ _U3 = np.uint64(3)
 def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                 bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
-                bond_break_time, bond_break_mode, live, bf, bti, btj, be):
-    """Parallel-bond forces of the bonds ``live`` (ascending bond ids, see ``live_bonds``)
+                bond_break_time, bond_break_mode, live, bond_start, bf, bti, btj, be):
+    """Parallel-bond forces of the bonds ``live`` (ascending bond ids, see ``live_bonds``;
+    bond_start: its CSR by particle i)
     and their state update of one step; dt = 0 gives the forces of the current state.
     Row k of bf (force), bti (torque on i), btj (torque on j) and be (breakage energy)
     belongs to bond live[k]; a listed bond that is broken gets zeros. All (n, 3) arrays
@@ -290,7 +299,8 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                  bond_i, bond_j, bond_intact, bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                  bond_fn, bond_fs.reshape(nb3), bond_mn, bond_mb.reshape(nb3),
                  bond_nrm.reshape(nb3), bond_sigma, bond_tau, bond_break_time,
-                 bond_break_mode, live, bf.reshape(nl3), bti.reshape(nl3), btj.reshape(nl3), be)
+                 bond_break_mode, live, bond_start, bf.reshape(nl3), bti.reshape(nl3),
+                 btj.reshape(nl3), be)
 
 
 @njit(cache=True)
@@ -334,7 +344,7 @@ def live_count(bond_intact):
 def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                  bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                  bond_fn, fs, bond_mn, mb, nrm, bond_sigma, bond_tau,
-                 bond_break_time, bond_break_mode, live, bf, bti, btj, be):
+                 bond_break_time, bond_break_mode, live, bond_start, bf, bti, btj, be):
     """Incremental parallel bonds in the mid-step frame (``model.laws.parallel_bond``).
 
     pos, vel, omega, fs, mb, nrm, bf, bti, btj: flat views of (n, 3) arrays; the blocks
@@ -377,19 +387,20 @@ def _bond_blocks(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
     hides the stride); error_model="numpy" (no zero-division checks: a degenerate bond
     gives inf/nan, which the health check catches, instead of an exception).
     """
-    nb = live.shape[0]
-    nblk = (nb + BOND_BLOCK - 1) // BOND_BLOCK
-    ngrp = min(nblk, BOND_GROUPS)
-    # prange over fixed groups of blocks, each with its scratch allocated once (two
-    # allocations per block cost 9 % of the bonded_cylinder step)
-    for it in prange(ngrp):
-        g = spread(it, ngrp)
+    n = bond_start.shape[0] - 1
+    # prange over the runs of particle chunks (``run_chunks``): run u takes the bonds of
+    # its particles i (bond_start[a] .. bond_start[b], one stretch of live) in blocks, with
+    # its scratch allocated once (two allocations per block cost 9 % of the bonded_cylinder
+    # step); so a thread computes the bonds of the particles that it gathers and drifts
+    for u in prange(N_RUNS):
+        c0 = run_chunks(u)
+        k0 = bond_start[c0 * n // N_CHUNKS]
+        k1 = bond_start[(c0 + SPREAD_BLOCK) * n // N_CHUNKS]
         idx = np.empty(BOND_BLOCK, np.int64)  # bond id of each column
         at = np.empty(BOND_BLOCK, np.int64)   # its position in live (row of bf, bti, btj, be)
         q = np.empty((_N_ROWS, BOND_BLOCK))
-        for blk in range(g * nblk // ngrp, (g + 1) * nblk // ngrp):
-            b0 = blk * BOND_BLOCK
-            m_all = min(BOND_BLOCK, nb - b0)
+        for b0 in range(k0, k1, BOND_BLOCK):
+            m_all = min(BOND_BLOCK, k1 - b0)
             # 0. the intact bonds of the block (the others get zero force and keep their
             # state); the block's columns are those bonds
             m = 0
@@ -849,12 +860,18 @@ def gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, 
         a = c * n // N_CHUNKS
         b = (c + 1) * n // N_CHUNKS
         buf = bufs[c]
+        # the chunk's wall loads cleared only where not already zero: most chunks touch no
+        # wall or one (72 of 1,024 chunk-wall slots in the mill at 0.1 s), and a store dirties
+        # the line, which the serial sum in run_steps then fetches from this core
         for w in range(nw):
             for k in range(3):
-                wall_f_ch[c, w, k] = 0.0
-                wall_t_ch[c, w, k] = 0.0
+                if wall_f_ch[c, w, k] != 0.0:
+                    wall_f_ch[c, w, k] = 0.0
+                if wall_t_ch[c, w, k] != 0.0:
+                    wall_t_ch[c, w, k] = 0.0
         for k in range(N_ENERGY):
-            energy_ch[c, k] = 0.0
+            if energy_ch[c, k] != 0.0:
+                energy_ch[c, k] = 0.0
         ke_c = 0.0
         bad_c = 0.0
         fast_c = 0.0
@@ -1293,12 +1310,12 @@ def run_steps(nsteps, dt, time, skin, check_every, ke_limit,
         # with the impact log (which may end the call after any step)
         drifted = step + 1 < nsteps and not rec
         pair_forces(dt, pos, vel, omega, force, torque, radius, mass, inertia, mat, active,
-                    pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
+                    pair_start, pair_i, pair_j, pair_hist, pf, pti, ptj, pe,
                     Estar_t, Gstar_t, cdamp_t, mu_t, mur_t, track, rec, ponset)
         bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                     bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                     bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
-                    bond_break_time, bond_break_mode, live, bf, bti, btj, be)
+                    bond_break_time, bond_break_mode, live, bond_start, bf, bti, btj, be)
         gather_kick(dt, pos, vel, omega, radius, mass, inertia, mat, active, force, torque,
                     pair_start, rev_start, rev_pair, pf, pti, ptj, pe,
                     bond_start, bond_rev_start, bond_rev, bf, bti, btj, be,

@@ -200,26 +200,31 @@ def build_reverse(n, pair_j):
 
 @njit(cache=True, parallel=True)
 def transfer_history(old_start, old_j, old_hist, new_start, new_j, new_i):
-    """Copy the per-pair history rows of pairs present in both lists; new pairs get zeros."""
+    """Copy the per-pair history rows of pairs present in both lists; new pairs get zeros.
+    The new pairs are taken by the particle chunks (new_start), as the pair kernel takes
+    them, so each thread writes the rows that it works on next."""
     npair = new_j.shape[0]
     width = old_hist.shape[1]
     hist = np.zeros((npair, width))
-    for p in prange(npair):
-        i = new_i[p]
-        j = new_j[p]
-        if i + 1 >= old_start.shape[0]:
-            continue
-        a = old_start[i]
-        b = old_start[i + 1]
-        while a < b:  # binary search for j in old_j[a:b]
-            mid = (a + b) // 2
-            if old_j[mid] < j:
-                a = mid + 1
-            else:
-                b = mid
-        if a < old_start[i + 1] and old_j[a] == j:
-            for k in range(width):
-                hist[p, k] = old_hist[a, k]
+    n = new_start.shape[0] - 1
+    for it in prange(N_CHUNKS):
+        c = spread(it, N_CHUNKS)
+        for p in range(new_start[c * n // N_CHUNKS], new_start[(c + 1) * n // N_CHUNKS]):
+            i = new_i[p]
+            j = new_j[p]
+            if i + 1 >= old_start.shape[0]:
+                continue
+            a = old_start[i]
+            b = old_start[i + 1]
+            while a < b:  # binary search for j in old_j[a:b]
+                mid = (a + b) // 2
+                if old_j[mid] < j:
+                    a = mid + 1
+                else:
+                    b = mid
+            if a < old_start[i + 1] and old_j[a] == j:
+                for k in range(width):
+                    hist[p, k] = old_hist[a, k]
     return hist
 
 

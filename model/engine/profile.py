@@ -92,7 +92,8 @@ def _profile(sim, nsteps):
             t3 = t3b
         core.walls_static(sim.wall_type, sim.wall_origin, sim.wall_R, sim.wall_ref, static)
         core.pair_forces(dt, sim.pos, sim.vel, sim.omega, sim.force, sim.torque, sim.radius,
-                         sim.mass, sim.inertia, sim.mat, sim.active, sim.pair_i, sim.pair_j,
+                         sim.mass, sim.inertia, sim.mat, sim.active, sim.pair_start,
+                         sim.pair_i, sim.pair_j,
                          sim.pair_hist, pf, pti, ptj, pe, E, G, C, MU, MUR, sim.track_energy,
                          False, np.zeros(0))
         t4 = clock()
@@ -101,7 +102,7 @@ def _profile(sim, nsteps):
                          sim.bond_j, sim.bond_intact, sim.bond_rb, sim.bond_kn, sim.bond_ks,
                          sim.bond_sc, sim.bond_tc, sim.bond_fn, sim.bond_fs, sim.bond_mn,
                          sim.bond_mb, sim.bond_nrm, sim.bond_sigma, sim.bond_tau,
-                         sim.bond_break_time, sim.bond_break_mode, live, bf, bti, btj, be)
+                         sim.bond_break_time, sim.bond_break_mode, live, bstart, bf, bti, btj, be)
         t5 = clock()
         acc["bonds"] += t5 - t4
         core.gather_kick(dt, sim.pos, sim.vel, sim.omega, sim.radius, sim.mass, sim.inertia,

@@ -667,7 +667,8 @@ class Simulation:
         hist = self.pair_hist.copy()
         core.pair_forces(0.0, self.pos, self.vel, self.omega, self.force, self.torque,
                          self.radius, self.mass,
-                         self.inertia, self.mat, self.active, self.pair_i, self.pair_j, hist,
+                         self.inertia, self.mat, self.active, self.pair_start, self.pair_i,
+                         self.pair_j, hist,
                          pf, pti, ptj, pe, E, G, C, MU, MUR, False, False, np.zeros(0))
         bstate = [a.copy() for a in (self.bond_intact, self.bond_fn, self.bond_fs, self.bond_mn,
                                      self.bond_mb, self.bond_nrm, self.bond_break_time,
@@ -676,7 +677,7 @@ class Simulation:
                          self.bond_i, self.bond_j, bstate[0], self.bond_rb, self.bond_kn,
                          self.bond_ks, self.bond_sc, self.bond_tc, bstate[1], bstate[2],
                          bstate[3], bstate[4], bstate[5], self.bond_sigma, self.bond_tau,
-                         bstate[6], bstate[7], live, bf, bti, btj, be)
+                         bstate[6], bstate[7], live, bstart, bf, bti, btj, be)
         wf = np.zeros((core.N_CHUNKS, nw, 3))
         wt = np.zeros((core.N_CHUNKS, nw, 3))
         ech = np.zeros((core.N_CHUNKS, core.N_ENERGY))
