@@ -208,22 +208,26 @@ def machine_state(reps=3):
     try:
         x = np.zeros(128)
         _empty_regions(x, 10)
-        fj = min(_timed(lambda: _empty_regions(x, 2000)) for _ in range(reps)) / 2000
+        fj = _best_s(lambda k: _empty_regions(x, k), 2000, reps)
         a = np.zeros(12_000)
         out = np.zeros(2)
         _write_then_read(a, out, False, 10)
         _write_then_read(a, out, True, 10)
-        same = min(_timed(lambda: _write_then_read(a, out, False, 500)) for _ in range(reps)) / 500
-        cross = min(_timed(lambda: _write_then_read(a, out, True, 500)) for _ in range(reps)) / 500
+        same = _best_s(lambda k: _write_then_read(a, out, False, k), 500, reps)
+        cross = _best_s(lambda k: _write_then_read(a, out, True, k), 500, reps)
     finally:
         numba.set_num_threads(prev)
     return dict(fork_join_us=round(1e6 * fj, 2), cross_core_us_per_96kB=round(1e6 * (cross - same), 1))
 
 
-def _timed(f):
-    t = time.perf_counter()
-    f()
-    return time.perf_counter() - t
+def _best_s(run, k, reps):
+    """Seconds per repetition of ``run(k)`` (k repetitions), best of ``reps`` calls."""
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        run(k)
+        best = min(best, time.perf_counter() - t)
+    return best / k
 
 
 def bench_case(case, threads, steps=2000, warmup=200, time_step_fraction=None):

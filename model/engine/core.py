@@ -286,9 +286,9 @@ def bond_forces(dt, time, pos, vel, omega, radius, bond_i, bond_j, bond_intact,
                 bond_rb, bond_kn, bond_ks, bond_sc, bond_tc,
                 bond_fn, bond_fs, bond_mn, bond_mb, bond_nrm, bond_sigma, bond_tau,
                 bond_break_time, bond_break_mode, live, bond_start, bf, bti, btj, be):
-    """Parallel-bond forces of the bonds ``live`` (ascending bond ids, see ``live_bonds``;
-    bond_start: its CSR by particle i)
-    and their state update of one step; dt = 0 gives the forces of the current state.
+    """Parallel-bond forces of the bonds ``live`` (ascending bond ids; ``bond_start``: their
+    positions in it by particle i; both from ``live_bonds``) and their state update of one
+    step; dt = 0 gives the forces of the current state.
     Row k of bf (force), bti (torque on i), btj (torque on j) and be (breakage energy)
     belongs to bond live[k]; a listed bond that is broken gets zeros. All (n, 3) arrays
     must be C-contiguous: ``_bond_blocks`` gets them as flat (3 n) views."""
